@@ -1,0 +1,1 @@
+"""Gravity models: exact polyhedral, point mass, and their CasADi forms."""

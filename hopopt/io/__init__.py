@@ -1,0 +1,1 @@
+"""Reading shape models and writing results."""
