@@ -46,19 +46,19 @@ def _compiler() -> str | None:
     return None
 
 
-def _key(cc: str, flags: list[str]) -> str:
+def _key(cc: str, flags: list[str], sources: tuple[str, ...]) -> str:
     h = hashlib.sha256()
-    for name in _SOURCES:
+    for name in sources:
         h.update((_HERE / name).read_bytes())
     h.update(" ".join([cc, *flags, platform.machine(), platform.node(), sys.platform]).encode())
     return h.hexdigest()[:16]
 
 
-def _compile(cc: str, flags: list[str], target: Path) -> bool:
+def _compile(cc: str, flags: list[str], source: str, target: Path) -> bool:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [cc, *flags, "-fPIC", "-shared", "-o", str(out), str(_HERE / "_polyhedral.c"), "-lm"]
+        cmd = [cc, *flags, "-fPIC", "-shared", "-o", str(out), str(_HERE / source), "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             log.debug("compile failed (%s): %s", " ".join(cmd), res.stderr.strip())
@@ -85,11 +85,11 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
-@lru_cache(maxsize=1)
-def load_kernel() -> ctypes.CDLL | None:
-    """Return the compiled kernel, building it on first use; ``None`` if impossible.
+def load_library(stem: str, sources: tuple[str, ...]) -> ctypes.CDLL | None:
+    """Compile ``sources[0]`` (which may include the other ``sources``) into a cached shared library.
 
-    Set ``HOPOPT_NO_COMPILE=1`` to force the NumPy path.
+    Returns the loaded library, or ``None`` when there is no working C compiler
+    or ``HOPOPT_NO_COMPILE=1`` is set. Callers bind the argument types.
     """
     if os.environ.get("HOPOPT_NO_COMPILE"):
         return None
@@ -97,13 +97,23 @@ def load_kernel() -> ctypes.CDLL | None:
     if cc is None:
         return None
     for flags in _FLAG_SETS:
-        target = cache_dir() / f"polyhedral-{_key(cc, flags)}.so"
+        target = cache_dir() / f"{stem}-{_key(cc, flags, sources)}.so"
         if not target.exists():
-            log.info("compiling polyhedral gravity kernel with %s %s", cc, " ".join(flags))
-            if not _compile(cc, flags, target):
+            log.info("compiling %s with %s %s", sources[0], cc, " ".join(flags))
+            if not _compile(cc, flags, sources[0], target):
                 continue
         try:
-            return _bind(ctypes.CDLL(str(target)))
+            return ctypes.CDLL(str(target))
         except OSError as exc:  # e.g. a stale or foreign file
             log.debug("could not load %s: %s", target, exc)
     return None
+
+
+@lru_cache(maxsize=1)
+def load_kernel() -> ctypes.CDLL | None:
+    """Return the compiled polyhedral kernel, building it on first use; ``None`` if impossible.
+
+    Set ``HOPOPT_NO_COMPILE=1`` to force the NumPy path.
+    """
+    lib = load_library("polyhedral", _SOURCES)
+    return _bind(lib) if lib is not None else None
