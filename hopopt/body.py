@@ -246,13 +246,15 @@ class Body:
 
     # ------------------------------------------------------------------ surface
     @cached_property
-    def _proximity(self):
-        return trimesh.proximity.ProximityQuery(self.mesh)
+    def surface(self):
+        """Exact closest-point / signed-height queries (:class:`hopopt.geometry.SurfaceQuery`)."""
+        from .geometry import SurfaceQuery
+        return SurfaceQuery(self.mesh)
 
     def closest_point(self, r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points, distances [m] and facet indices for ``r`` (n, 3) or (3,)."""
         pts, single = as_points(r)
-        p, d, f = self._proximity.on_surface(pts)
+        p, d, f = self.surface.closest(pts)
         if single:
             return p[0], d[0], f[0]
         return p, d, f
@@ -266,14 +268,13 @@ class Body:
     def signed_height(self, r) -> np.ndarray | float:
         """Distance to the surface [m], negative inside the body."""
         pts, single = as_points(r)
-        _, d, _ = self._proximity.on_surface(pts)
-        h = np.where(self.mesh.contains(pts), -d, d)
+        h, _ = self.surface.signed_height(pts)
         return float(h[0]) if single else h
 
     def surface_normal(self, r) -> np.ndarray:
         """Outward unit normal of the facet closest to ``r``, (3,) or (n, 3)."""
         pts, single = as_points(r)
-        _, _, f = self._proximity.on_surface(pts)
+        _, _, f = self.surface.closest(pts)
         n = self.mesh.face_normals[f]
         return n[0] if single else n
 

@@ -1,0 +1,123 @@
+"""Fast exact surface queries on a triangle mesh (closest point, signed height).
+
+trimesh's closest-point query is exact but costs about a millisecond per point
+on a 49k-facet model; trajectories need thousands of heights. :class:`SurfaceQuery`
+uses a KD-tree of facet centroids and exact point-triangle distances to the k
+nearest candidates, widening the search until the answer is provably exact:
+the closest facet's centroid lies within (best distance + largest facet
+circumradius about its centroid) of the point.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest points on triangles (a, b, c) to points p; all (m, 3), returns (m, 3).
+
+    Vectorised form of Ericson, *Real-Time Collision Detection* (2005), 5.1.5.
+    """
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        v = vb * denom
+        w = vc * denom
+        out = a + ab * v[:, None] + ac * w[:, None]  # interior
+        # edge regions
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    m_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+    out[m_bc] = b[m_bc] + (c[m_bc] - b[m_bc]) * t_bc[m_bc, None]
+    m_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    out[m_ac] = a[m_ac] + ac[m_ac] * t_ac[m_ac, None]
+    m_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    out[m_ab] = a[m_ab] + ab[m_ab] * t_ab[m_ab, None]
+    # vertex regions (checked last so they win)
+    m_c = (d6 >= 0) & (d5 <= d6)
+    out[m_c] = c[m_c]
+    m_b = (d3 >= 0) & (d4 <= d3)
+    out[m_b] = b[m_b]
+    m_a = (d1 <= 0) & (d2 <= 0)
+    out[m_a] = a[m_a]
+    return out
+
+
+class SurfaceQuery:
+    """Exact closest-point and signed-height queries on a closed mesh.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    k : int
+        Candidate facets tried first per point.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, k: int = 12):
+        self.mesh = mesh
+        self.tri = np.asarray(mesh.triangles)
+        self.centroids = self.tri.mean(axis=1)
+        self.circum = float(np.linalg.norm(self.tri - self.centroids[:, None, :], axis=2).max())
+        self.tree = cKDTree(self.centroids)
+        self.normals = np.asarray(mesh.face_normals)
+        self.k = int(min(k, len(self.tri)))
+
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points (m, 3), distances (m,) [m] and facet indices (m,)."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        m = len(p)
+        dc, idx = self.tree.query(p, k=self.k)
+        idx = idx.reshape(m, self.k)
+        dc = dc.reshape(m, self.k)
+        best_pt, best_d, best_f = self._best(p, idx)
+        # exactness: any facet closer than best_d has its centroid within best_d + circum
+        todo = np.nonzero(dc[:, -1] < best_d + self.circum)[0]
+        for i in todo:
+            cand = np.asarray(self.tree.query_ball_point(p[i], best_d[i] + self.circum), dtype=np.int64)
+            if len(cand) == 0:
+                continue
+            q, d, f = self._best(p[i:i + 1], cand[None, :])
+            if d[0] < best_d[i]:
+                best_pt[i], best_d[i], best_f[i] = q[0], d[0], f[0]
+        return best_pt, best_d, best_f
+
+    def _best(self, p: np.ndarray, idx: np.ndarray):
+        m, k = idx.shape
+        tri = self.tri[idx.reshape(-1)]
+        pp = np.repeat(p, k, axis=0)
+        q = closest_on_triangles(pp, tri[:, 0], tri[:, 1], tri[:, 2]).reshape(m, k, 3)
+        d = np.linalg.norm(q - p[:, None, :], axis=2)
+        j = np.argmin(d, axis=1)
+        rows = np.arange(m)
+        return q[rows, j], d[rows, j], idx[rows, j]
+
+    def signed_height(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance to the surface (m,) [m], negative inside, and the closest facets (m,).
+
+        The sign comes from the side of the closest point's facet; at an edge or
+        vertex the pseudo-normal test is replaced by the sign of (p - q) . n of
+        the closest facet, which is exact except within round-off of the surface.
+        """
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        q, d, f = self.closest(p)
+        side = np.einsum("ij,ij->i", p - q, self.normals[f])
+        inside = side < 0
+        # near edges/vertices the closest facet's normal can mislead: confirm by ray test
+        ambiguous = np.abs(side) < 0.999 * d
+        if ambiguous.any():
+            inside[ambiguous] = self.mesh.contains(p[ambiguous])
+        return np.where(inside, -d, d), f
