@@ -263,7 +263,7 @@ def _symbolic_function(model: PolyhedralGravity, name: str, tensor: bool) -> ca.
     # Far away: the multipole expansion the numeric model uses there.
     far = ca.norm_2(r) > _config.GRAVITY_MULTIPOLE_FACTOR * model.radius
     mp = _multipole_sx(r, model._moments, tensor)
-    outs = [ca.if_else(far, m, o) for m, o in zip(mp, outs)]
+    outs = [ca.if_else(far, m, o) for m, o in zip(mp[:len(outs)], outs, strict=True)]
     onames = ["U", "g", "T"] if tensor else ["U", "g"]
     log.debug("symbolic gravity %s: %d vertices, %d edges, %d facets", name, nv, ne, nf)
     return ca.Function(name, [r], outs, ["r"], onames)
