@@ -1,0 +1,230 @@
+"""Swarm exploration (paper Eqs. 11-13, Figure 8): geometry, degree rule, coverage, reproducibility, hops."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import hopopt
+from hopopt import bodies
+from hopopt.swarm import CoverageGrid, deploy, link_graph, random_layout, virtual_forces
+
+MAX_HOP = 30.0
+D = 2
+
+
+@pytest.fixture(scope="module")
+def fig8(itokawa_4k):
+    """The Figure 8 scenario: 15 rovers, r_c = 100 m, hop <= 30 m, D = 2, 15 iterations."""
+    return deploy(itokawa_4k, 15, comm_range=100.0, max_hop=MAX_HOP, min_degree=D, iterations=15, seed=3)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return bodies.sphere(100.0, subdivisions=3)
+
+
+# ---------------------------------------------------------------------- Figure 8 scenario
+def test_fig8_moves_within_hop_range(fig8):
+    steps = np.linalg.norm(np.diff(fig8.positions, axis=0), axis=2)
+    np.testing.assert_allclose(fig8.moves, steps, atol=1e-9)
+    assert fig8.moves.max() <= MAX_HOP + 1e-9, f"longest move {fig8.moves.max():.6f} m > {MAX_HOP} m"
+    assert fig8.moves.max() > 0.9 * MAX_HOP, "no rover ever made a near-full hop: the force step is not working"
+
+
+def test_fig8_positions_on_surface(fig8, itokawa_4k):
+    pts = fig8.positions.reshape(-1, 3)
+    _, dist, _ = itokawa_4k.closest_point(pts)
+    assert dist.max() < 0.5, f"a rover is {dist.max():.3f} m off the surface"
+    # the surface point is not inside the body or in space: signed height ~ 0 either way
+    assert np.abs(itokawa_4k.signed_height(pts)).max() < 0.5
+
+
+def test_fig8_degree_kept(fig8):
+    deg = fig8.degree
+    assert fig8.success, fig8.message
+    assert deg[-1].min() >= D, f"final degrees {deg[-1].tolist()}"
+    # once a rover has D links it keeps them at every later iteration
+    for i in range(deg.shape[1]):
+        reached = np.flatnonzero(deg[:, i] >= D)
+        assert len(reached), f"rover {i} never reached {D} links"
+        assert np.all(deg[reached[0]:, i] >= D), f"rover {i} lost links after reaching them: {deg[:, i].tolist()}"
+    # the degree rule was actually exercised (some moves shortened or refused)
+    assert (fig8.backtracks != 0).any()
+
+
+def test_fig8_links_match_distances(fig8):
+    for t in (0, 7, 15):
+        p = fig8.positions[t]
+        d = np.linalg.norm(p[:, None] - p[None], axis=2)
+        expected = {(i, j) for i in range(15) for j in range(i + 1, 15) if d[i, j] < 100.0}
+        got = {tuple(x) for x in fig8.links[t].tolist()}
+        assert got == expected
+        np.testing.assert_array_equal(fig8.degree[t], (d < 100.0).sum(1) - 1)
+
+
+def test_fig8_coverage_grows(fig8):
+    c0, c1 = fig8.coverage[0], fig8.coverage[-1]
+    assert c1 > 1.3 * c0, f"coverage start {c0:.0f} m^2, end {c1:.0f} m^2 (expected > 1.3x)"
+    assert c1 <= fig8.body_area
+
+
+def test_coverage_matches_monte_carlo(fig8, itokawa_4k):
+    """Coverage from the subdivided facets agrees with an independent area-weighted point sample."""
+    r_s = fig8.params["sensing_range"]
+    pts, _ = itokawa_4k.sample_surface(200_000, seed=11)
+    for t in (0, 15):
+        p = fig8.positions[t]
+        d = np.min(np.linalg.norm(pts[:, None, :] - p[None], axis=2), axis=1)
+        mc = float((d <= r_s).mean()) * itokawa_4k.mesh.area
+        assert fig8.coverage[t] == pytest.approx(mc, rel=0.02), (t, fig8.coverage[t], mc)
+
+
+# ---------------------------------------------------------------------- reproducibility
+def test_same_seed_same_result(itokawa_1k):
+    kw = dict(n_rovers=8, comm_range=100.0, max_hop=30.0, min_degree=2, iterations=6)
+    a = deploy(itokawa_1k, seed=42, **kw)
+    b = deploy(itokawa_1k, seed=42, **kw)
+    c = deploy(itokawa_1k, seed=43, **kw)
+    for name in ("positions", "degree", "coverage", "moves", "forces", "backtracks"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for la, lb in zip(a.links, b.links, strict=True):
+        np.testing.assert_array_equal(la, lb)
+    assert not np.array_equal(a.positions[0], c.positions[0]), "a different seed gave the same layout"
+
+
+# ---------------------------------------------------------------------- forces and rules
+def test_virtual_forces_signs():
+    p = np.array([[0.0, 0, 0], [10.0, 0, 0], [0, 50.0, 0]])
+    f = virtual_forces(p, degree=np.array([2, 2, 2]), min_degree=2)
+    expected0 = (p[0] - p[1]) / 100.0 + (p[0] - p[2]) / 2500.0
+    np.testing.assert_allclose(f[0], expected0)
+    # rover 2 below D: attracted toward its D nearest rovers (0 and 1), i.e. toward them, not away
+    g = virtual_forces(p, degree=np.array([2, 2, 1]), min_degree=2)
+    np.testing.assert_allclose(g[2] - f[2], (p[0] - p[2]) + (p[1] - p[2]))
+    assert g[2] @ (p[:2].mean(0) - p[2]) > 0
+
+
+def test_isolated_rover_is_pulled_in(sphere):
+    """A rover outside the communication range of the others gains D links through the attraction."""
+    pts, _ = sphere.sample_surface(4000, seed=0)
+    site = pts[0]
+    near = pts[np.argsort(np.linalg.norm(pts - site, axis=1))]
+    cluster = near[[0, 40, 80, 120]]
+    outlier = near[np.flatnonzero(np.linalg.norm(near - site, axis=1) > 95.0)[0]]
+    initial = np.vstack([cluster, outlier])
+    res = deploy(sphere, 5, comm_range=60.0, max_hop=15.0, min_degree=2, iterations=8, initial=initial)
+    assert res.degree[0, 4] < 2
+    assert res.success, res.message
+    assert res.degree[-1].min() >= 2
+    assert res.moves[0, 4] > 0.9 * 15.0, "the isolated rover did not make a full hop toward the others"
+
+
+def test_keep_connected_keeps_one_component(itokawa_1k):
+    res = deploy(itokawa_1k, 10, comm_range=80.0, max_hop=30.0, min_degree=1, iterations=8, seed=5,
+                 keep_connected=True)
+    assert res.components[0] == 1
+    assert np.all(res.components == 1), res.components.tolist()
+
+
+def test_line_of_sight_blocks_links_through_the_body(sphere):
+    p = np.array([[100.0, 0, 0], [-100.0, 0, 0], [0, 100.0, 0]])
+    p, _, _ = sphere.closest_point(p)
+    links_e, deg_e = link_graph(p, 250.0)
+    links_l, deg_l = link_graph(p, 250.0, body=sphere, line_of_sight=True)
+    assert len(links_e) == 3
+    assert {tuple(x) for x in links_l.tolist()} == set(), "links across a sphere must be blocked"
+
+
+def test_coverage_single_rover_flat_patch():
+    """One rover on a 200 m cube face: covered area = pi r_s^2 (disc entirely on the face)."""
+    cube = bodies.cube(200.0)
+    grid = CoverageGrid(cube, 4.0)
+    area = grid.covered_area(np.array([[0.0, 0.0, 100.0]]), 40.0)
+    assert area == pytest.approx(math.pi * 40.0**2, rel=0.01)
+    # a rover on an edge of the cube: half a disc on each of the two faces
+    area_edge = grid.covered_area(np.array([[0.0, 100.0, 100.0]]), 40.0)
+    assert area_edge == pytest.approx(math.pi * 40.0**2, rel=0.02)
+
+
+# ---------------------------------------------------------------------- bad inputs
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(n_rovers=2, min_degree=2), "n_rovers"),
+    (dict(n_rovers=3, min_degree=3), "n_rovers"),
+    (dict(comm_range=0.0), "comm_range"),
+    (dict(comm_range=-5.0), "comm_range"),
+    (dict(max_hop=0.0), "max_hop"),
+    (dict(max_hop=-1.0), "max_hop"),
+    (dict(sensing_range=0.0), "sensing_range"),
+    (dict(iterations=-1), "iterations"),
+    (dict(n_rovers=4.5), "n_rovers"),
+])
+def test_bad_inputs(sphere, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        deploy(sphere, **{"n_rovers": 5, **kwargs})
+
+
+def test_initial_layout_that_cannot_meet_degree(sphere):
+    # two pairs on opposite sides of a 100 m sphere: each rover's 2nd-nearest rover is ~200 m away,
+    # beyond comm_range + 2 * iterations * max_hop = 20 + 2*2*10 = 60 m
+    p = np.array([[100.0, 0, 0], [99.0, 10, 0], [-100.0, 0, 0], [-99.0, -10, 0]])
+    with pytest.raises(ValueError, match="cannot meet min_degree=2"):
+        deploy(sphere, 4, comm_range=20.0, max_hop=10.0, min_degree=2, iterations=2, initial=p)
+
+
+def test_degree_not_reached_is_reported(sphere):
+    """Reachable in principle but not within the iterations: success=False naming the rover."""
+    pts, _ = sphere.sample_surface(4000, seed=0)
+    site = pts[0]
+    near = pts[np.argsort(np.linalg.norm(pts - site, axis=1))]
+    cluster = near[[0, 40, 80]]
+    # an outlier whose 2nd-nearest cluster rover is 72-78 m away: within comm_range + 2*max_hop = 80 m
+    # (so not rejected up front) but one 10 m hop cannot bring it within 60 m
+    second = np.sort(np.linalg.norm(near[:, None] - cluster[None], axis=2), axis=1)[:, 1]
+    outlier = near[np.flatnonzero((second > 72.0) & (second < 78.0))[0]]
+    res = deploy(sphere, 4, comm_range=60.0, max_hop=10.0, min_degree=2, iterations=1,
+                 initial=np.vstack([cluster, outlier]))
+    assert not res.success
+    assert "3" in res.message and "fewer than min_degree" in res.message
+
+
+def test_initial_wrong_shape_and_off_surface(sphere):
+    with pytest.raises(ValueError, match="initial"):
+        deploy(sphere, 5, initial=np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="from the surface"):
+        deploy(sphere, 3, initial=np.array([[0.0, 0, 0], [100.0, 0, 0], [0, 100.0, 0]]), min_degree=1)
+
+
+def test_random_layout_impossible_is_reported(sphere):
+    with pytest.raises(ValueError, match="no random layout"):
+        random_layout(sphere, 6, comm_range=5.0, min_degree=5, patch_radius=100.0, seed=0)
+
+
+# ---------------------------------------------------------------------- hops
+def test_execute_hops_small_case(sphere):
+    if not hasattr(hopopt, "solve_hop"):
+        pytest.skip("hopopt.solve_hop not available yet (lead's hop module); hop execution untested")
+    res = deploy(sphere, 4, comm_range=70.0, max_hop=15.0, min_degree=2, iterations=2, seed=1,
+                 execute_hops=True)
+    assert res.hops is not None and len(res.hops) == 2
+    n_moves = int((res.moves > 0).sum())
+    assert n_moves > 0, "no rover moved"
+    flown = [h for it in res.hops for h in it if h.admissible]
+    assert len(flown) == n_moves
+    for h in flown:
+        hop = h.hop
+        assert hop.success
+        np.testing.assert_allclose(res.positions[h.iteration, h.rover], h.r_to, atol=0)
+        assert np.linalg.norm(hop.v0) < hop.escape_speed
+        assert hop.launch_angle <= math.radians(45.0) + 1e-12
+        assert hop.landing_angle <= math.radians(45.0) + 1e-12
+        assert hop.miss < 1e-2
+        assert h.delta_v == pytest.approx(np.linalg.norm(hop.v0))
+        assert res.delta_v[h.iteration - 1, h.rover] == h.delta_v > 0
+    for it in res.hops:
+        for h in it:
+            if not h.admissible:
+                assert h.reason, "a skipped move must say why"
+                assert res.moves[h.iteration - 1, h.rover] == 0
