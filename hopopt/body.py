@@ -26,17 +26,26 @@ class MeshError(ValueError):
 def _check_mesh(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     if len(mesh.faces) < 4:
         raise MeshError(f"{name}: mesh has {len(mesh.faces)} facets; a closed body needs at least 4")
+    finite = np.isfinite(mesh.vertices).all(axis=1)
+    if not finite.all():
+        raise MeshError(f"{name}: {int((~finite).sum())} vertices hold NaN or infinite coordinates "
+                        f"(first: row {int(np.argmin(finite))}); fix the shape model")
     if not mesh.is_watertight:
+        _, uses = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+        n_open, n_multi = int((uses == 1).sum()), int((uses > 2).sum())
         raise MeshError(
-            f"{name}: mesh is not watertight (closed): {len(mesh.faces)} facets with open edges; "
-            "fill the holes (trimesh: mesh.fill_holes()) or fix the shape model")
+            f"{name}: mesh is not watertight (closed): {n_open} open (boundary) edges and {n_multi} edges "
+            f"shared by more than two facets, among {len(mesh.faces)} facets; fill the holes "
+            "(trimesh: mesh.fill_holes()) or fix the shape model")
     if not mesh.is_winding_consistent:
         raise MeshError(
             f"{name}: facet winding is inconsistent (neighbouring facets disagree on orientation); "
             "fix it with trimesh.repair.fix_winding(mesh)")
-    vol = float(mesh.volume)
+    with np.errstate(invalid="ignore", divide="ignore"):  # trimesh divides by the volume (centre of mass)
+        vol = float(mesh.volume)
     if not np.isfinite(vol) or abs(vol) < 1e-12 * float(mesh.scale) ** 3:
-        raise MeshError(f"{name}: mesh encloses zero volume ({vol:.3g} m^3)")
+        raise MeshError(f"{name}: mesh encloses zero volume ({vol:.3g} m^3): it is flat or degenerate; "
+                        "check the shape model (and that no axis was scaled to zero)")
     if vol < 0:
         warnings.warn(f"{name}: facet normals point inward (volume {vol:.4g} m^3); flipping them",
                       UserWarning, stacklevel=3)
