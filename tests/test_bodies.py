@@ -1,0 +1,266 @@
+"""Built-in bodies (itokawa_like, analytic shapes, the real Itokawa) and Body validation."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import trimesh
+
+from hopopt import Body, MeshError, bodies
+from hopopt._config import G
+from hopopt.data import REPO_ROOT
+from hopopt.io.shapes import read_shape
+
+
+def cross_section_areas(mesh: trimesh.Trimesh, xs: np.ndarray) -> np.ndarray:
+    """Area [m^2] of the mesh's sections by the planes x = xs (shoelace over oriented cut segments)."""
+    out = []
+    for x in xs:
+        seg, fi = trimesh.intersections.mesh_plane(mesh, [1.0, 0.0, 0.0], [x, 0.0, 0.0], return_faces=True)
+        if len(seg) == 0:
+            out.append(0.0)
+            continue
+        # orient each segment counter-clockwise about +x: (segment direction x e_x) . facet normal > 0
+        s = np.einsum("ij,ij->i", np.cross(seg[:, 1] - seg[:, 0], [1.0, 0.0, 0.0]), mesh.face_normals[fi])
+        a = np.where(s[:, None] > 0, seg[:, 0], seg[:, 1])
+        b = np.where(s[:, None] > 0, seg[:, 1], seg[:, 0])
+        out.append(0.5 * np.sum(a[:, 1] * b[:, 2] - b[:, 1] * a[:, 2]))
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def like():
+    return bodies.itokawa_like()
+
+
+# ------------------------------------------------------------------------------------ itokawa_like
+def test_itokawa_like_is_a_valid_closed_genus0_mesh(like):
+    m = like.mesh
+    assert m.is_watertight
+    assert m.is_winding_consistent
+    assert m.euler_number == 2
+    assert m.volume > 0
+    assert 2000 <= len(m.faces) <= 6000
+    # star-shaped ray meshing: no folded or sliver facets
+    assert np.degrees(m.face_angles.min()) > 15.0
+    assert m.area_faces.min() > 0.1 * np.median(m.area_faces)
+
+
+def test_itokawa_like_published_figures(like):
+    m = like.mesh
+    assert abs(m.volume / 1.84e7 - 1) < 0.01
+    np.testing.assert_allclose(m.extents, [535.0, 294.0, 209.0], rtol=0.015)
+    assert np.linalg.norm(m.center_mass) < 0.5
+    assert like.density == 1950.0
+    assert like.rotation_period == pytest.approx(12.132 * 3600.0)
+    assert like.name == "itokawa_like"
+    # long axis x, spin axis z = axis of the largest moment of inertia
+    inertia = np.diag(m.moment_inertia)
+    assert inertia[2] > inertia[1] > inertia[0]
+
+
+def test_itokawa_like_is_bilobed(like):
+    m = like.mesh
+    lo, hi = m.bounds[:, 0]
+    xs = np.linspace(lo + 1.0, hi - 1.0, 161)
+    area = cross_section_areas(m, xs)
+    assert np.trapezoid(area, xs) == pytest.approx(m.volume, rel=0.01)  # the section areas are right
+    inner = np.arange(10, len(xs) - 10)
+    minima = [i for i in inner if area[i] <= area[i - 1] and area[i] <= area[i + 1]]
+    assert minima, "no local minimum of the cross-section area along x"
+    i = min(minima, key=lambda k: area[k] / min(area[:k].max(), area[k:].max()))
+    left, right = area[:i].max(), area[i:].max()
+    assert area[i] < 0.75 * left and area[i] < 0.75 * right, (xs[i], area[i], left, right)
+    assert left > 1.3 * right  # the body lobe (-x) is larger than the head lobe (+x)
+
+
+def test_itokawa_like_deterministic_and_cached(like):
+    again = bodies.itokawa_like()
+    np.testing.assert_array_equal(again.mesh.vertices, like.mesh.vertices)
+    np.testing.assert_array_equal(again.mesh.faces, like.mesh.faces)
+    again.mesh.vertices[0] += 1.0  # each Body owns a copy of the cached mesh
+    assert not np.array_equal(bodies.itokawa_like().mesh.vertices, again.mesh.vertices)
+
+
+def test_itokawa_like_options():
+    b = bodies.itokawa_like(3, dimensions=(400.0, 200.0, 150.0), volume=6.0e6, density=2000.0,
+                            rotation_period=3600.0)
+    assert len(b.mesh.faces) == 1280
+    np.testing.assert_allclose(b.mesh.extents, [400.0, 200.0, 150.0], rtol=1e-9)
+    assert b.volume == pytest.approx(6.0e6, rel=1e-8)
+    assert b.mesh.is_watertight and b.mesh.is_winding_consistent
+    with pytest.raises(ValueError, match="volume"):
+        bodies.itokawa_like(3, volume=1.0e6)  # far below what two lobes in that box enclose
+    with pytest.raises(ValueError, match="subdivisions"):
+        bodies.itokawa_like(0)
+    with pytest.raises(ValueError, match="dimensions"):
+        bodies.itokawa_like(dimensions=(200.0, 300.0, 100.0))
+
+
+def test_committed_itokawa_like_file_matches_generator(tmp_path, like):
+    if not (REPO_ROOT / "pyproject.toml").exists():
+        pytest.skip("not running from a source checkout")
+    committed = REPO_ROOT / "data" / "itokawa_like.obj"
+    assert committed.exists(), "data/itokawa_like.obj missing: run python -m hopopt.io"
+    (fresh,) = bodies.write_builtin_shapes(tmp_path)
+    v0, f0 = read_shape(committed)
+    v1, f1 = read_shape(fresh)
+    np.testing.assert_array_equal(f0, f1)
+    np.testing.assert_allclose(v0, v1, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(v0, like.mesh.vertices, rtol=0, atol=1e-6)  # written to 1e-6 m
+    assert committed.read_text().splitlines()[:3] == fresh.read_text().splitlines()[:3]
+    b = Body.from_file(committed, density=1950.0, rotation_period=43675.2)
+    assert b.volume == pytest.approx(1.84e7, rel=1e-6)
+
+
+# ------------------------------------------------------------------------------------ analytic bodies
+def test_sphere_volume_matches_known_icosphere_deficit():
+    exact = 4.0 / 3.0 * math.pi * 100.0**3
+    d3 = 1 - bodies.sphere(100.0, 3).volume / exact
+    d4 = 1 - bodies.sphere(100.0, 4).volume / exact
+    # inscribed icosphere: deficit ~0.86 % at 1280 facets, falling 4x per subdivision (h^2)
+    assert 0.006 < d3 < 0.011
+    assert 3.6 < d3 / d4 < 4.4
+
+
+def test_body_derived_quantities():
+    b = bodies.sphere(100.0, 3, density=2000.0, rotation_period=3600.0)
+    assert b.mass == pytest.approx(2000.0 * b.volume, rel=1e-15)
+    assert b.gm == pytest.approx(G * 2000.0 * b.volume, rel=1e-15)
+    np.testing.assert_allclose(b.omega, [0.0, 0.0, 2 * math.pi / 3600.0], rtol=1e-15)
+    assert b.radius == pytest.approx(100.0, rel=1e-12)
+    still = bodies.sphere(100.0, 2)
+    np.testing.assert_array_equal(still.omega, [0.0, 0.0, 0.0])
+
+
+def test_center_of_mass_of_offset_cube():
+    box = trimesh.creation.box(extents=(20.0, 20.0, 20.0))
+    box.apply_translation([10.0, -20.0, 35.0])
+    b = Body(box, 1000.0, 3600.0)
+    np.testing.assert_allclose(b.center_of_mass, [10.0, -20.0, 35.0], atol=1e-9)
+    assert b.volume == pytest.approx(8000.0, rel=1e-12)
+    assert b.mass == pytest.approx(8.0e6, rel=1e-12)
+
+
+def test_ellipsoid_and_cube_shapes():
+    e = bodies.ellipsoid(300.0, 200.0, 100.0, 3)
+    np.testing.assert_allclose(e.mesh.extents, [600.0, 400.0, 200.0], rtol=1e-12)
+    assert 0.98 < e.volume / (4 / 3 * math.pi * 300 * 200 * 100) < 1.0
+    c = bodies.cube(10.0)
+    assert len(c.mesh.faces) == 12 and c.volume == pytest.approx(1000.0)
+
+
+# ------------------------------------------------------------------------------------ real Itokawa
+def test_itokawa_missing_file_message(tmp_path):
+    missing = tmp_path / "nowhere" / "itokawa.obj"
+    with pytest.raises(FileNotFoundError) as info:
+        bodies.itokawa(path=missing)
+    msg = str(info.value)
+    assert str(missing) in msg
+    assert "Gaskell" in msg and "public" in msg and "PDS" in msg
+
+
+def test_itokawa_missing_default_file_names_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOPOPT_DATA", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="itokawa_gaskell64q_dec1k_m.obj"):
+        bodies.itokawa(resolution="1k")
+
+
+def test_itokawa_bad_resolution():
+    with pytest.raises(ValueError, match="resolution"):
+        bodies.itokawa(resolution="2k")
+
+
+def test_itokawa_like_close_to_real_itokawa(itokawa_1k, like):
+    # same class of body: volume within 4 %, long axis within 5 %, same mass scale
+    assert like.volume == pytest.approx(itokawa_1k.volume, rel=0.04)
+    assert like.mesh.extents[0] == pytest.approx(itokawa_1k.mesh.extents[0], rel=0.05)
+    assert like.gm == pytest.approx(itokawa_1k.gm, rel=0.04)
+
+
+# ------------------------------------------------------------------------------------ validation
+@pytest.fixture
+def ico():
+    return trimesh.creation.icosphere(subdivisions=2, radius=50.0)
+
+
+def test_open_mesh_is_rejected(ico):
+    open_mesh = trimesh.Trimesh(ico.vertices, ico.faces[1:], process=False)
+    with pytest.raises(MeshError, match=r"not watertight.*3 open \(boundary\) edges"):
+        Body(open_mesh, 2000.0, 3600.0, name="holey")
+
+
+def test_inconsistent_winding_is_rejected(ico):
+    faces = ico.faces.copy()
+    faces[7] = faces[7, ::-1]
+    with pytest.raises(MeshError, match="winding is inconsistent"):
+        Body(trimesh.Trimesh(ico.vertices, faces, process=False), 2000.0, 3600.0)
+
+
+def test_zero_volume_is_rejected():
+    box = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+    flat = trimesh.Trimesh(box.vertices * [1.0, 1.0, 0.0], box.faces, process=False)
+    assert flat.is_watertight and flat.is_winding_consistent  # so only the volume check can catch it
+    with pytest.raises(MeshError, match="zero volume"):
+        Body(flat, 2000.0, 3600.0)
+
+
+def test_nonfinite_vertices_are_rejected(ico):
+    v = ico.vertices.copy()
+    v[3, 1] = np.nan
+    with pytest.raises(MeshError, match="NaN or infinite"):
+        Body(trimesh.Trimesh(v, ico.faces, process=False), 2000.0, 3600.0)
+
+
+def test_too_few_facets_rejected():
+    tri = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
+    with pytest.raises(MeshError, match="at least 4"):
+        Body(tri, 2000.0, 3600.0)
+
+
+def test_inverted_normals_are_flipped_with_warning(ico):
+    inward = trimesh.Trimesh(ico.vertices, ico.faces[:, ::-1], process=False)
+    assert inward.volume < 0
+    with pytest.warns(UserWarning, match="inward"):
+        b = Body(inward, 2000.0, 3600.0)
+    assert b.volume == pytest.approx(-inward.volume)
+    assert b.volume > 0
+    assert b.potential([0.0, 0.0, 500.0]) > 0  # outward normals: positive potential outside
+
+
+def test_valid_mesh_gives_no_warning(ico):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Body(ico, 2000.0, 3600.0)
+
+
+@pytest.mark.parametrize("density", [0.0, -1950.0, float("nan"), "heavy"])
+def test_bad_density(ico, density):
+    with pytest.raises(ValueError, match="density"):
+        Body(ico, density, 3600.0)
+
+
+@pytest.mark.parametrize("period", [0.0, -3600.0, float("nan"), None])
+def test_bad_rotation_period(ico, period):
+    with pytest.raises(ValueError, match="rotation_period"):
+        Body(ico, 2000.0, period)
+
+
+def test_not_a_mesh():
+    with pytest.raises(TypeError, match="trimesh"):
+        Body(np.zeros((4, 3)), 2000.0, 3600.0)
+
+
+@pytest.mark.parametrize("point", [[np.nan, 0.0, 0.0], [[0.0, 0.0, 300.0], [0.0, np.inf, 0.0]]])
+def test_nonfinite_point_to_potential(point):
+    b = bodies.sphere(100.0, 1)
+    with pytest.raises(ValueError, match="non-finite"):
+        b.potential(point)
+
+
+def test_bad_point_shape():
+    with pytest.raises(ValueError, match="shape"):
+        bodies.sphere(100.0, 1).potential([1.0, 2.0])
