@@ -1,0 +1,340 @@
+/* Barnes-Hut evaluation of the polyhedral field as four facet single-layer
+ * "charge" distributions (see fast.py for the maths and the tree build).
+ *
+ * With Phi_f(r) = int_f dA / |x - r| (uniform unit-density triangle):
+ *   g = -G rho sum_f n_f Phi_f,   T = -G rho sum_f n_f (grad Phi_f)^T,
+ *   U = (G rho / 2) sum_f h_f Phi_f,  h_f = n_f . (p_f - r)
+ *     = (G rho / 2) [sum_f d_f Phi_f - r . sum_f n_f Phi_f],  d_f = n_f . p_f,
+ *   solid angle  w_f = n_f . grad Phi_f  (sum: 0 outside, -4 pi inside).
+ * Exact per facet (W&S edge/facet terms, u_e outward in-plane edge normals):
+ *   Phi_f = sum_e (u_e . r_e) L_e - h_f w_f,  grad Phi_f = -sum_e u_e L_e + n_f w_f.
+ * A node of the facet tree is replaced by its Cartesian multipole expansion
+ * (order 0..3) when radius < theta * |r - centre|.
+ *
+ * Facet record (FREC doubles): v1 v2 v3 (9), n (3), u12 u23 u31 (9), l12 l23 l31 (3), d (1).
+ * Node record (NREC doubles): centre (3), radius, first child or -1-start, second child or count,
+ *   facet area, spare; then for each charge q in (d, nx, ny, nz): M0, M1 (3), M2 (6: xx xy xz yy yz zz),
+ *   M3 (10: xxx xxy xxz xyy xyz xzz yyy yyz yzz zzz) = 20 per charge.
+ * Output per point (NOUT): U, g (3), T (9, row-major), Laplacian, solid-angle sum.
+ */
+
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#define FREC 25
+#define NMOM 20
+#define NHDR 8
+#define NREC (NHDR + 4 * NMOM)
+#define NOUT 15
+#define HOPOPT_PI 3.14159265358979323846
+#define STACK 256
+
+int hopopt_fast_abi_version(void) { return 2; }
+
+/* Accumulators: phi[0] = sum d-or-h weighted Phi (see below), phi[1..3] = sum n Phi,
+ * gp[3][3]: gp[i][j] = sum n_i dPhi/dr_j, w = solid angle. For the near field the
+ * potential accumulator holds sum h_f Phi_f directly (no cancellation); for the far
+ * field it holds sum d_f Phi_f and phin_far the far sum of n Phi, combined at the end. */
+typedef struct {
+    double uh;       /* near: sum h_f Phi_f */
+    double ud;       /* far: sum d Phi (d charges) */
+    double pn[3];    /* all: sum n Phi */
+    double pnf[3];   /* far only: sum n Phi (for r . term) */
+    double gp[9];    /* sum n_i dPhi/dr_j */
+    double w;        /* solid angle */
+    int64_t nnear, nfar;
+} acc_t;
+
+static inline void facet_exact(const double *restrict F, const double r[3], int want_t, acc_t *a)
+{
+    double p[3][3], d[3];
+    for (int i = 0; i < 3; ++i) {
+        p[i][0] = F[3 * i] - r[0]; p[i][1] = F[3 * i + 1] - r[1]; p[i][2] = F[3 * i + 2] - r[2];
+        d[i] = sqrt(p[i][0] * p[i][0] + p[i][1] * p[i][1] + p[i][2] * p[i][2]);
+    }
+    const double *n = F + 9, *u = F + 12, *len = F + 21;
+    double phi = 0, gx = 0, gy = 0, gz = 0;
+    for (int e = 0; e < 3; ++e) {
+        const int i = e, j = (e + 1) % 3;
+        const double l = len[e], den = d[i] + d[j] - l;
+        if (!(den > 1e-14 * l)) continue; /* on the edge segment: (u.r_e) = 0, term dropped */
+        const double L = log1p(2.0 * l / den);
+        const double *ue = u + 3 * e;
+        phi += (ue[0] * p[i][0] + ue[1] * p[i][1] + ue[2] * p[i][2]) * L;
+        gx -= ue[0] * L; gy -= ue[1] * L; gz -= ue[2] * L;
+    }
+    const double cx = p[1][1] * p[2][2] - p[1][2] * p[2][1];
+    const double cy = p[1][2] * p[2][0] - p[1][0] * p[2][2];
+    const double cz = p[1][0] * p[2][1] - p[1][1] * p[2][0];
+    const double num = p[0][0] * cx + p[0][1] * cy + p[0][2] * cz;
+    const double dd = d[0] * d[1] * d[2]
+                    + d[0] * (p[1][0] * p[2][0] + p[1][1] * p[2][1] + p[1][2] * p[2][2])
+                    + d[1] * (p[2][0] * p[0][0] + p[2][1] * p[0][1] + p[2][2] * p[0][2])
+                    + d[2] * (p[0][0] * p[1][0] + p[0][1] * p[1][1] + p[0][2] * p[1][2]);
+    double w = 0;
+    if (num != 0) w = 2.0 * atan2(num, dd); /* in the facet's plane: mean of the one-sided limits */
+    const double h = n[0] * p[0][0] + n[1] * p[0][1] + n[2] * p[0][2];
+    phi -= h * w;
+    a->uh += h * phi;
+    a->pn[0] += n[0] * phi; a->pn[1] += n[1] * phi; a->pn[2] += n[2] * phi;
+    a->w += w;
+    if (want_t) {
+        gx += n[0] * w; gy += n[1] * w; gz += n[2] * w;
+        a->gp[0] += n[0] * gx; a->gp[1] += n[0] * gy; a->gp[2] += n[0] * gz;
+        a->gp[3] += n[1] * gx; a->gp[4] += n[1] * gy; a->gp[5] += n[1] * gz;
+        a->gp[6] += n[2] * gx; a->gp[7] += n[2] * gy; a->gp[8] += n[2] * gz;
+    }
+    a->nnear++;
+}
+
+/* Multipole of one charge: Phi and (optionally) grad Phi at R = r - c. */
+static inline double mp_phi(const double *restrict M, const double R[3], double R2, double i1, double i2,
+                            int order, int want_g, double grad[3])
+{
+    const double x = R[0], y = R[1], z = R[2];
+    const double i3 = i1 * i2, i5 = i3 * i2;
+    double phi = M[0] * i1;
+    double gx = 0, gy = 0, gz = 0;
+    if (want_g) { gx = -M[0] * x * i3; gy = -M[0] * y * i3; gz = -M[0] * z * i3; }
+    if (order >= 1) {
+        const double mr = M[1] * x + M[2] * y + M[3] * z;
+        phi += mr * i3;
+        if (want_g) {
+            gx += M[1] * i3 - 3 * mr * x * i5;
+            gy += M[2] * i3 - 3 * mr * y * i5;
+            gz += M[3] * i3 - 3 * mr * z * i5;
+        }
+    }
+    if (order >= 2) {
+        const double *Q = M + 4; /* xx xy xz yy yz zz */
+        const double qx = Q[0] * x + Q[1] * y + Q[2] * z;
+        const double qy = Q[1] * x + Q[3] * y + Q[4] * z;
+        const double qz = Q[2] * x + Q[4] * y + Q[5] * z;
+        const double q2 = qx * x + qy * y + qz * z, tau = Q[0] + Q[3] + Q[5];
+        const double s = 3 * q2 - R2 * tau;
+        phi += 0.5 * s * i5;
+        if (want_g) {
+            const double i7 = i5 * i2, c = 2.5 * s * i7;
+            gx += (3 * qx - tau * x) * i5 - c * x;
+            gy += (3 * qy - tau * y) * i5 - c * y;
+            gz += (3 * qz - tau * z) * i5 - c * z;
+        }
+    }
+    if (order >= 3) {
+        const double *O = M + 10; /* xxx xxy xxz xyy xyz xzz yyy yyz yzz zzz */
+        /* v_l = O_ijl R_i R_j */
+        const double vx = O[0] * x * x + O[3] * y * y + O[5] * z * z + 2 * (O[1] * x * y + O[2] * x * z + O[4] * y * z);
+        const double vy = O[1] * x * x + O[6] * y * y + O[8] * z * z + 2 * (O[3] * x * y + O[4] * x * z + O[7] * y * z);
+        const double vz = O[2] * x * x + O[7] * y * y + O[9] * z * z + 2 * (O[4] * x * y + O[5] * x * z + O[8] * y * z);
+        const double q3 = vx * x + vy * y + vz * z;
+        const double tx = O[0] + O[3] + O[5], ty = O[1] + O[6] + O[8], tz = O[2] + O[7] + O[9];
+        const double tr = tx * x + ty * y + tz * z;
+        const double i7 = i5 * i2;
+        const double s = 15 * q3 - 9 * R2 * tr;
+        phi += s * i7 / 6.0;
+        if (want_g) {
+            const double i9 = i7 * i2, c = 7.0 * s * i9 / 6.0;
+            gx += (45 * vx - 18 * x * tr - 9 * R2 * tx) * i7 / 6.0 - c * x;
+            gy += (45 * vy - 18 * y * tr - 9 * R2 * ty) * i7 / 6.0 - c * y;
+            gz += (45 * vz - 18 * z * tr - 9 * R2 * tz) * i7 / 6.0 - c * z;
+        }
+    }
+    if (want_g) { grad[0] = gx; grad[1] = gy; grad[2] = gz; }
+    return phi;
+}
+
+static inline void node_far(const double *restrict N, const double r[3], int order, int want_t, acc_t *a)
+{
+    const double R[3] = {r[0] - N[0], r[1] - N[1], r[2] - N[2]};
+    const double R2 = R[0] * R[0] + R[1] * R[1] + R[2] * R[2];
+    const double i1 = 1.0 / sqrt(R2), i2 = i1 * i1;
+    double gr[3];
+    const double *M = N + NHDR;
+    a->ud += mp_phi(M, R, R2, i1, i2, order, 0, gr);
+    /* the solid angle needs the trace of the normal-charge gradients, the tensor all of it */
+    for (int k = 0; k < 3; ++k) {
+        const double ph = mp_phi(M + NMOM * (k + 1), R, R2, i1, i2, order, 1, gr);
+        a->pn[k] += ph; a->pnf[k] += ph;
+        a->w += gr[k];
+        if (want_t) { a->gp[3 * k] += gr[0]; a->gp[3 * k + 1] += gr[1]; a->gp[3 * k + 2] += gr[2]; }
+    }
+    a->nfar++;
+}
+
+static void eval_point(const double r[3], int64_t nnode, const double *restrict nodes,
+                       const double *restrict facets, double theta, int order, int want_t,
+                       double grho, const double *restrict ctl, double *restrict out,
+                       int64_t *restrict stats)
+{
+    /* ctl: eps, body volume, body centre (3), body radius.  A node is expanded when
+     * radius < theta * D and its truncation bound A (b/D)^(p+1) / (D - b) is below
+     * eps * V / max(|r - c_body|, R_body)^2 (the field scale |g| / (G rho)). */
+    const double ex = r[0] - ctl[2], ey = r[1] - ctl[3], ez = r[2] - ctl[4];
+    double sc2 = ex * ex + ey * ey + ez * ez;
+    if (sc2 < ctl[5] * ctl[5]) sc2 = ctl[5] * ctl[5];
+    const double eabs = ctl[0] * ctl[1] / sc2;
+    acc_t a = {0};
+    int64_t stack[STACK];
+    int sp = 0;
+    const double th2 = theta * theta;
+    stack[sp++] = 0;
+    (void)nnode;
+    while (sp > 0) {
+        const int64_t k = stack[--sp];
+        const double *N = nodes + NREC * k;
+        const double dx = r[0] - N[0], dy = r[1] - N[1], dz = r[2] - N[2];
+        const double D2 = dx * dx + dy * dy + dz * dz;
+        if (N[3] * N[3] < th2 * D2) {
+            const double D = sqrt(D2), q = N[3] / D;
+            double qp = q;
+            for (int j = 0; j < order; ++j) qp *= q;
+            if (N[6] * qp <= eabs * (D - N[3])) { node_far(N, r, order, want_t, &a); continue; }
+        }
+        const int64_t c0 = (int64_t)N[4], c1 = (int64_t)N[5];
+        if (c0 < 0) { /* leaf: facets [start, start + count) */
+            const int64_t s = -1 - c0;
+            for (int64_t f = s; f < s + c1; ++f) facet_exact(facets + FREC * f, r, want_t, &a);
+        } else {
+            /* push the farther child first so the nearer one is summed first */
+            stack[sp++] = c1;
+            stack[sp++] = c0;
+        }
+    }
+    const double pn0 = a.pn[0], pn1 = a.pn[1], pn2 = a.pn[2];
+    const double uf = a.ud - (r[0] * a.pnf[0] + r[1] * a.pnf[1] + r[2] * a.pnf[2]);
+    out[0] = 0.5 * grho * (a.uh + uf);
+    out[1] = -grho * pn0; out[2] = -grho * pn1; out[3] = -grho * pn2;
+    if (want_t) {
+        /* T_ij = -G rho gp_ij: symmetric for the exact terms, symmetrised for the expansions */
+        const double xy = -grho * 0.5 * (a.gp[1] + a.gp[3]);
+        const double xz = -grho * 0.5 * (a.gp[2] + a.gp[6]);
+        const double yz = -grho * 0.5 * (a.gp[5] + a.gp[7]);
+        out[4] = -grho * a.gp[0]; out[5] = xy; out[6] = xz;
+        out[7] = xy; out[8] = -grho * a.gp[4]; out[9] = yz;
+        out[10] = xz; out[11] = yz; out[12] = -grho * a.gp[8];
+    } else {
+        for (int j = 4; j < 13; ++j) out[j] = 0.0;
+    }
+    /* Laplacian -G rho sum w: the sum is 0 outside (snap the expansions' small error), -2 pi on a facet */
+    out[13] = fabs(a.w) < 1.0 ? 0.0 : -grho * a.w;
+    out[14] = a.w;
+    stats[0] += a.nnear;
+    stats[1] += a.nfar;
+}
+
+int hopopt_fast_max_threads(void)
+{
+#ifdef _OPENMP
+    return omp_get_max_threads();
+#else
+    return 1;
+#endif
+}
+
+/* Evaluate np points.  Returns -1 - p if point p is not finite (nothing evaluated),
+ * otherwise the number of points inside the body (solid-angle sum < -3 pi), which
+ * the caller must re-evaluate.  stats[0], stats[1] += facets summed exactly, node
+ * expansions used.  nthreads <= 0: OpenMP default. */
+int64_t hopopt_fast_eval(int64_t np, const double *pts, int64_t nnode, const double *nodes,
+                         const double *facets, double theta, int order, int want_t, double grho,
+                         const double *ctl, int nthreads, double *out, int64_t *stats)
+{
+    for (int64_t p = 0; p < 3 * np; ++p)
+        if (!isfinite(pts[p])) return -1 - p / 3;
+    int64_t inside = 0, s0 = 0, s1 = 0;
+    if (np < 2) {
+        int64_t st[2] = {0, 0};
+        for (int64_t p = 0; p < np; ++p) {
+            eval_point(pts + 3 * p, nnode, nodes, facets, theta, order, want_t, grho, ctl, out + NOUT * p, st);
+            inside += out[NOUT * p + 14] < -3.0 * HOPOPT_PI;
+        }
+        stats[0] += st[0]; stats[1] += st[1];
+        return inside;
+    }
+    int nt = 1;
+#ifdef _OPENMP
+    nt = nthreads > 0 ? nthreads : omp_get_max_threads();
+#endif
+    (void)nt;
+#pragma omp parallel for schedule(dynamic, 8) num_threads(nt) reduction(+ : inside, s0, s1)
+    for (int64_t p = 0; p < np; ++p) {
+        int64_t st[2] = {0, 0};
+        eval_point(pts + 3 * p, nnode, nodes, facets, theta, order, want_t, grho, ctl, out + NOUT * p, st);
+        inside += out[NOUT * p + 14] < -3.0 * HOPOPT_PI;
+        s0 += st[0]; s1 += st[1];
+    }
+    stats[0] += s0; stats[1] += s1;
+    return inside;
+}
+
+/* Node geometry and moments.  facets: nf records in tree order; for each node k its
+ * facets are [start[k], end[k]); left/right child or -1 for a leaf.  Fills nodes. */
+static const double QB[4][3] = {{1.0 / 3, 1.0 / 3, 1.0 / 3}, {0.6, 0.2, 0.2}, {0.2, 0.6, 0.2}, {0.2, 0.2, 0.6}};
+static const double QW[4] = {-27.0 / 48, 25.0 / 48, 25.0 / 48, 25.0 / 48};
+
+int hopopt_fast_build(int64_t nn, const int64_t *start, const int64_t *end, const int64_t *left,
+                      const int64_t *right, const double *facets, int nthreads, double *nodes)
+{
+    int nt = 1;
+#ifdef _OPENMP
+    nt = nthreads > 0 ? nthreads : omp_get_max_threads();
+#endif
+    (void)nt;
+#pragma omp parallel for schedule(dynamic, 4) num_threads(nt)
+    for (int64_t k = 0; k < nn; ++k) {
+        double *N = nodes + NREC * k;
+        for (int j = 0; j < NREC; ++j) N[j] = 0;
+        double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        for (int64_t f = start[k]; f < end[k]; ++f)
+            for (int i = 0; i < 9; ++i) {
+                const double v = facets[FREC * f + i];
+                if (v < lo[i % 3]) lo[i % 3] = v;
+                if (v > hi[i % 3]) hi[i % 3] = v;
+            }
+        double c[3];
+        for (int i = 0; i < 3; ++i) c[i] = 0.5 * (lo[i] + hi[i]);
+        double rad2 = 0, area = 0;
+        for (int64_t f = start[k]; f < end[k]; ++f) {
+            const double *F = facets + FREC * f;
+            double t[3][3];
+            for (int v = 0; v < 3; ++v) {
+                for (int i = 0; i < 3; ++i) t[v][i] = F[3 * v + i] - c[i];
+                const double d2 = t[v][0] * t[v][0] + t[v][1] * t[v][1] + t[v][2] * t[v][2];
+                if (d2 > rad2) rad2 = d2;
+            }
+            const double ax = t[1][0] - t[0][0], ay = t[1][1] - t[0][1], az = t[1][2] - t[0][2];
+            const double bx = t[2][0] - t[0][0], by = t[2][1] - t[0][1], bz = t[2][2] - t[0][2];
+            const double cx = ay * bz - az * by, cy = az * bx - ax * bz, cz = ax * by - ay * bx;
+            const double A = 0.5 * sqrt(cx * cx + cy * cy + cz * cz);
+            area += A;
+            double m[NMOM] = {0};
+            for (int q = 0; q < 4; ++q) {
+                const double x = QB[q][0] * t[0][0] + QB[q][1] * t[1][0] + QB[q][2] * t[2][0];
+                const double y = QB[q][0] * t[0][1] + QB[q][1] * t[1][1] + QB[q][2] * t[2][1];
+                const double z = QB[q][0] * t[0][2] + QB[q][1] * t[1][2] + QB[q][2] * t[2][2];
+                const double w = A * QW[q];
+                m[0] += w;
+                m[1] += w * x; m[2] += w * y; m[3] += w * z;
+                m[4] += w * x * x; m[5] += w * x * y; m[6] += w * x * z;
+                m[7] += w * y * y; m[8] += w * y * z; m[9] += w * z * z;
+                m[10] += w * x * x * x; m[11] += w * x * x * y; m[12] += w * x * x * z;
+                m[13] += w * x * y * y; m[14] += w * x * y * z; m[15] += w * x * z * z;
+                m[16] += w * y * y * y; m[17] += w * y * y * z; m[18] += w * y * z * z;
+                m[19] += w * z * z * z;
+            }
+            const double q4[4] = {F[24], F[9], F[10], F[11]}; /* d, nx, ny, nz */
+            for (int s = 0; s < 4; ++s)
+                for (int j = 0; j < NMOM; ++j) N[NHDR + NMOM * s + j] += q4[s] * m[j];
+        }
+        N[0] = c[0]; N[1] = c[1]; N[2] = c[2];
+        N[3] = sqrt(rad2);
+        N[4] = left[k] < 0 ? (double)(-1 - start[k]) : (double)left[k];
+        N[5] = left[k] < 0 ? (double)(end[k] - start[k]) : (double)right[k];
+        N[6] = area;
+    }
+    return 0;
+}

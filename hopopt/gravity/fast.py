@@ -1,0 +1,383 @@
+"""Planning-speed polyhedral gravity: a Barnes-Hut tree over facet single-layer potentials.
+
+Method
+------
+For a uniform polyhedron of density rho, let ``Phi_f(r) = int_f dA / |x - r|``
+be the potential of facet f carrying unit surface density. The divergence
+theorem turns the volume integrals into sums over facets, *exactly*::
+
+    g(r) = -G rho sum_f n_f Phi_f(r)
+    T(r) = -G rho sum_f n_f (grad Phi_f(r))^T
+    U(r) = (G rho / 2) sum_f h_f Phi_f(r),   h_f = n_f . (p_f - r)
+         = (G rho / 2) [sum_f d_f Phi_f(r) - r . sum_f n_f Phi_f(r)],   d_f = n_f . p_f
+
+so the field is that of four surface "charge" distributions (weights d_f,
+n_fx, n_fy, n_fz per unit area) of a Laplace single-layer problem. Per facet
+``Phi_f = sum_e (u_e . r_e) L_e - h_f w_f`` and
+``grad Phi_f = -sum_e u_e L_e + n_f w_f`` with the Werner & Scheeres edge
+factors L_e and solid angle w_f, so summing every facet exactly reproduces the
+Werner & Scheeres field term by term.
+
+The facets are put in a kd-tree (median split of centroids along the longest
+axis, leaves of ``leaf_size`` facets). Each node stores its centre, the radius
+of a sphere holding all its facets, and the Cartesian multipole moments (order
+0..3: monopole to octupole, integrated exactly over each triangle) of the four
+charges about the centre. The compiled traversal (``_fast.c``) replaces a node
+by its expansion when ``radius < theta * distance`` and otherwise descends; at
+the leaves every facet is summed exactly. The near field, where the surface
+relief matters and g is not smooth, is therefore always exact; the expansion
+error of the far nodes falls like ``theta^(order+1)``. ``theta -> 0`` gives
+the exact field (to round-off).
+
+Validity and bad input
+----------------------
+The traversal also returns the solid-angle sum (0 outside, -4 pi inside,
+-2 pi on a facet), which classifies each point at no extra cost. Points inside
+the body (sum < -3 pi) are evaluated with the exact polyhedral field by default
+(``on_inside="exact"``; counted in :attr:`FastGravity.fallbacks` and logged), or
+raise ``ValueError`` with ``on_inside="raise"``. Points on the surface and
+anywhere outside, however far, are valid: far away the root expansion is used
+and its error is that of the truncated multipole (see the benchmark).
+Non-finite or wrongly shaped input raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .. import _config
+from ._build import load_library
+from .model import GravityEval, GravityModel
+
+log = logging.getLogger(__name__)
+
+#: Default opening angle: a node is expanded when radius < theta * distance.
+DEFAULT_THETA = 0.5
+#: Default multipole order (0 monopole, 1 dipole, 2 quadrupole, 3 octupole).
+DEFAULT_ORDER = 3
+#: Default number of facets per leaf.
+DEFAULT_LEAF_SIZE = 16
+#: Default node error bound, relative to the field scale V / max(|r - com|, R)^2 (see :class:`FastGravity`).
+DEFAULT_EPS = 1e-2
+
+_FREC = 25
+_NMOM = 20
+_NREC = 8 + 4 * _NMOM
+_NOUT = 15
+_MAX_DEPTH = 200  # the C traversal stack holds 256 nodes
+
+
+
+@lru_cache(maxsize=1)
+def _load():
+    lib = load_library("fast", ("_fast.c",))
+    if lib is None:
+        return None
+    f = lib.hopopt_fast_eval
+    f.restype = ctypes.c_int64
+    f.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p,
+                  ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_void_p, ctypes.c_int,
+                  ctypes.c_void_p, ctypes.c_void_p]
+    b = lib.hopopt_fast_build
+    b.restype = ctypes.c_int
+    b.argtypes = [ctypes.c_int64] + [ctypes.c_void_p] * 5 + [ctypes.c_int, ctypes.c_void_p]
+    return lib
+
+
+# ---------------------------------------------------------------------------------------------- tree
+def _facet_records(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(nf, 25) facet records: v1 v2 v3, n, u12 u23 u31, l12 l23 l31, d (see ``_fast.c``)."""
+    tri = V[F]  # (nf, 3, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(n, axis=1)
+    if np.any(area2 == 0):
+        raise ValueError(f"mesh has {int(np.sum(area2 == 0))} degenerate (zero-area) facets; remove them first")
+    n /= area2[:, None]
+    rec = np.empty((len(F), _FREC))
+    rec[:, 0:9] = tri.reshape(-1, 9)
+    rec[:, 9:12] = n
+    for e in range(3):
+        t = tri[:, (e + 1) % 3] - tri[:, e]
+        ln = np.linalg.norm(t, axis=1)
+        rec[:, 12 + 3 * e:15 + 3 * e] = np.cross(t / ln[:, None], n)  # outward in-plane edge normal
+        rec[:, 21 + e] = ln
+    rec[:, 24] = np.einsum("ij,ij->i", n, tri[:, 0])
+    return rec
+
+
+def _split(cent: np.ndarray, leaf_size: int):
+    """kd-tree on facet centroids; returns order, node ranges, children and depths."""
+    nf = len(cent)
+    order = np.arange(nf)
+    start, end, left, right, depth = [0], [nf], [-1], [-1], [0]
+    k = 0
+    while k < len(start):
+        s, e = start[k], end[k]
+        if e - s > leaf_size:
+            idx = order[s:e]
+            c = cent[idx]
+            axis = int(np.argmax(c.max(0) - c.min(0)))
+            m = (e - s) // 2
+            order[s:e] = idx[np.argpartition(c[:, axis], m)]
+            for a, b in ((s, s + m), (s + m, e)):
+                start.append(a)
+                end.append(b)
+                left.append(-1)
+                right.append(-1)
+                depth.append(depth[k] + 1)
+            left[k], right[k] = len(start) - 2, len(start) - 1
+        k += 1
+    return order, np.array(start), np.array(end), np.array(left), np.array(right), np.array(depth)
+
+
+# ---------------------------------------------------------------------------------------------- model
+class FastGravity(GravityModel):
+    """Error-controlled fast field of a constant-density polyhedron (Barnes-Hut, exact near field).
+
+    Parameters
+    ----------
+    body : hopopt.Body
+        Its mesh (closed, outward) and density define the field.
+    theta : float, default :data:`DEFAULT_THETA`
+        Opening angle, 0 <= theta < 1: a tree node is replaced by its multipole
+        expansion when its radius < theta * distance. 0 gives the exact field.
+    order : {0, 1, 2, 3}, default :data:`DEFAULT_ORDER`
+        Multipole order of the node expansions.
+    leaf_size : int, default :data:`DEFAULT_LEAF_SIZE`
+        Facets per tree leaf (summed exactly when a leaf is opened).
+    eps : float, default :data:`DEFAULT_EPS`
+        Second acceptance test, which controls the error far from the body
+        (where the normal "charges" of a large node nearly cancel): a node of
+        facet area A and radius b at distance D is expanded only if
+        ``A (b/D)^(order+1) / (D - b) <= eps * V / max(|r - com|, R)^2``
+        (the truncation bound against the field scale |g| / (G rho)).
+        ``inf`` leaves theta alone in charge.
+    on_inside : {"exact", "raise"}
+        Points inside the body: evaluate them with the exact polyhedral field
+        (default) or raise ``ValueError``.
+    threads : int or None
+        OpenMP threads for batches (default ``$HOPOPT_THREADS`` or all cores).
+
+    Attributes
+    ----------
+    evaluations : int
+        Field points evaluated.
+    fallbacks : int
+        Points handed to the exact field (inside the body).
+    near_facets, far_nodes : int
+        Facets summed exactly and node expansions used, totals over all points.
+    build_time : float [s]
+        Tree construction wall time.
+
+    Examples
+    --------
+    >>> from hopopt import bodies
+    >>> fast = bodies.sphere(100.0, subdivisions=3).with_gravity("fast")
+    >>> fast.gravity.name
+    'fast'
+    """
+
+    name = "fast"
+
+    def __init__(self, body, *, theta: float = DEFAULT_THETA, order: int = DEFAULT_ORDER,
+                 leaf_size: int = DEFAULT_LEAF_SIZE, eps: float = DEFAULT_EPS, on_inside: str = "exact",
+                 threads: int | None = None):
+        try:
+            theta = float(theta)
+        except (TypeError, ValueError):
+            raise ValueError(f"theta must be a number in [0, 1), got {theta!r}") from None
+        if not (0.0 <= theta < 1.0):
+            raise ValueError(f"theta must be in [0, 1) (0 = exact), got {theta!r}")
+        try:
+            eps = float(eps)
+        except (TypeError, ValueError):
+            raise ValueError(f"eps must be a number > 0 (inf: theta alone), got {eps!r}") from None
+        if not eps > 0:
+            raise ValueError(f"eps must be > 0 (relative node error bound; inf: theta alone), got {eps!r}")
+        if order not in (0, 1, 2, 3):
+            raise ValueError(f"order must be 0, 1, 2 or 3 (multipole order), got {order!r}")
+        if not isinstance(leaf_size, (int, np.integer)) or leaf_size < 1:
+            raise ValueError(f"leaf_size must be a positive integer (facets per leaf), got {leaf_size!r}")
+        if on_inside not in ("exact", "raise"):
+            raise ValueError(f"on_inside={on_inside!r}: use 'exact' (fall back to the exact field) or 'raise'")
+        self._lib = _load()
+        if self._lib is None:
+            raise RuntimeError("the fast gravity field needs a C compiler (none found, or HOPOPT_NO_COMPILE set); "
+                               "use body.with_gravity('exact') instead")
+        t0 = time.perf_counter()
+        self.body = body
+        self.theta, self.order, self.leaf_size, self.on_inside = theta, int(order), int(leaf_size), on_inside
+        self.eps = eps
+        self.density = float(body.density)
+        self.grho = _config.G * self.density
+        V = np.ascontiguousarray(body.mesh.vertices, dtype=np.float64)
+        F = np.ascontiguousarray(body.mesh.faces, dtype=np.int64)
+        rec = _facet_records(V, F)
+        cent = rec[:, 0:9].reshape(-1, 3, 3).mean(1)
+        order_, start, end, left, right, depth = _split(cent, self.leaf_size)
+        if depth.max() >= _MAX_DEPTH:  # pragma: no cover - a median split is balanced
+            raise RuntimeError(f"facet tree too deep ({depth.max()})")
+        self.facet_order = order_
+        self._facets = np.ascontiguousarray(rec[order_])
+        self.threads = int(threads) if threads else int(os.environ.get("HOPOPT_THREADS", "0"))
+        self.n_nodes = len(start)
+        self.depth = int(depth.max())
+        self._nodes = np.empty((self.n_nodes, _NREC))
+        links = [np.ascontiguousarray(x, dtype=np.int64) for x in (start, end, left, right)]
+        self._lib.hopopt_fast_build(self.n_nodes, *(x.ctypes.data for x in links), self._facets.ctypes.data,
+                                    self.threads, self._nodes.ctypes.data)
+        com = np.asarray(body.center_of_mass, dtype=np.float64)
+        self._ctl = np.array([self.eps, float(body.volume), *com, float(np.sqrt(((V - com) ** 2).sum(1)).max())])
+        self._exact = None
+        self.evaluations = 0
+        self.fallbacks = 0
+        self._stats = np.zeros(2, dtype=np.int64)
+        self._call = self._lib.hopopt_fast_eval
+        self._p_nodes, self._p_facets = self._nodes.ctypes.data, self._facets.ctypes.data
+        self._p_ctl, self._p_stats = self._ctl.ctypes.data, self._stats.ctypes.data
+        self.build_time = time.perf_counter() - t0
+        log.debug("fast gravity: %d facets, %d nodes, depth %d, built in %.3f s",
+                  len(F), self.n_nodes, self.depth, self.build_time)
+
+    @property
+    def exact(self):
+        """The exact polyhedral field of the same body (built on first use)."""
+        if self._exact is None:
+            from .polyhedral import PolyhedralGravity
+            self._exact = PolyhedralGravity(self.body.mesh.vertices, self.body.mesh.faces, self.density)
+        return self._exact
+
+    @property
+    def near_facets(self) -> int:
+        """Facets summed exactly so far (all points)."""
+        return int(self._stats[0])
+
+    @property
+    def far_nodes(self) -> int:
+        """Node expansions used so far (all points)."""
+        return int(self._stats[1])
+
+    def raw(self, points: np.ndarray, tensor: bool) -> tuple[np.ndarray, int]:
+        """Traversal only: (n, 15) output and the number of points found inside the body.
+
+        Columns: U, g (3), T (9, row-major, zero unless ``tensor``), Laplacian, solid-angle sum.
+        No fallback for inside points; ``points`` (n, 3) float [m], C-contiguous.
+        """
+        n = len(points)
+        out = np.empty((n, _NOUT))
+        rc = self._call(n, points.ctypes.data, self.n_nodes, self._p_nodes, self._p_facets, self.theta,
+                        self.order, 1 if tensor else 0, self.grho, self._p_ctl, self.threads, out.ctypes.data,
+                        self._p_stats)
+        if rc < 0:
+            row = -1 - rc
+            raise ValueError(f"points holds non-finite values at row {row}: {points[row].tolist()}; "
+                             "pass finite coordinates in metres")
+        return out, rc
+
+    def _evaluate(self, points: np.ndarray, tensor: bool) -> GravityEval:
+        if type(points) is not np.ndarray or points.dtype != np.float64 or not points.flags.c_contiguous:
+            points = np.ascontiguousarray(points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points must have shape (n, 3) [m], got shape {np.shape(points)}")
+        n = len(points)
+        out, n_inside = self.raw(points, tensor)
+        self.evaluations += n
+        U, g, lap = out[:, 0], out[:, 1:4], out[:, 13]
+        T = out[:, 4:13].reshape(n, 3, 3) if tensor else None
+        if n_inside:
+            idx = np.flatnonzero(out[:, 14] < -3.0 * math.pi)
+            if self.on_inside == "raise":
+                raise ValueError(
+                    f"{len(idx)} point(s) lie inside the body (first: row {idx[0]}, {points[idx[0]].tolist()} m); "
+                    "the fast field is for exterior points: move them outside or use on_inside='exact'")
+            self.fallbacks += len(idx)
+            log.debug("fast gravity: %d point(s) inside the body, using the exact field", len(idx))
+            ex = self.exact.evaluate(np.ascontiguousarray(points[idx]), tensor)
+            U[idx], g[idx], lap[idx] = ex.potential, ex.acceleration, ex.laplacian
+            if tensor:
+                T[idx] = ex.gradient
+        return GravityEval(U, g, T, lap)
+
+
+# ---------------------------------------------------------------------------------------------- compare
+@dataclass(frozen=True)
+class GravityComparison:
+    """Errors of one field against a reference at n points.
+
+    Attributes
+    ----------
+    n : int
+    acc_rel_median, acc_rel_max, acc_rel_p99 : float
+        |g - g_ref| / |g_ref|.
+    pot_rel_median, pot_rel_max : float
+        |U - U_ref| / |U_ref|.
+    tensor_rel_median, tensor_rel_max : float or None
+        ||T - T_ref||_F / ||T_ref||_F (when ``tensor=True``).
+    acc_rel : (n,) float
+        Per-point relative acceleration errors.
+    wall_time, wall_time_ref : float [s]
+        Evaluation times of the field and of the reference.
+    """
+
+    n: int
+    acc_rel_median: float
+    acc_rel_max: float
+    acc_rel_p99: float
+    pot_rel_median: float
+    pot_rel_max: float
+    tensor_rel_median: float | None
+    tensor_rel_max: float | None
+    acc_rel: np.ndarray
+    wall_time: float
+    wall_time_ref: float
+
+
+def _model(x) -> GravityModel:
+    if isinstance(x, GravityModel):
+        return x
+    g = getattr(x, "gravity", None)
+    if isinstance(g, GravityModel):
+        return g
+    raise ValueError(f"expected a Body or a GravityModel, got {type(x).__name__}")
+
+
+def compare(body_fast, body_exact, points, *, tensor: bool = False) -> GravityComparison:
+    """Relative errors of ``body_fast``'s field against ``body_exact``'s at ``points``.
+
+    Parameters
+    ----------
+    body_fast, body_exact : hopopt.Body or GravityModel
+        The field under test and the reference.
+    points : (n, 3) float [m]
+    tensor : bool
+        Also compare the gradient tensors.
+
+    Returns
+    -------
+    GravityComparison
+    """
+    from .._validate import as_points
+
+    pts, _ = as_points(points, "points")
+    mf, me = _model(body_fast), _model(body_exact)
+    t0 = time.perf_counter()
+    a = mf.evaluate(pts, tensor)
+    t1 = time.perf_counter()
+    b = me.evaluate(pts, tensor)
+    t2 = time.perf_counter()
+    ea = np.linalg.norm(a.acceleration - b.acceleration, axis=1) / np.linalg.norm(b.acceleration, axis=1)
+    eu = np.abs(a.potential - b.potential) / np.abs(b.potential)
+    tm = tx = None
+    if tensor:
+        et = np.linalg.norm(a.gradient - b.gradient, axis=(1, 2)) / np.linalg.norm(b.gradient, axis=(1, 2))
+        tm, tx = float(np.median(et)), float(et.max())
+    return GravityComparison(len(pts), float(np.median(ea)), float(ea.max()), float(np.percentile(ea, 99)),
+                             float(np.median(eu)), float(eu.max()), tm, tx, ea, t1 - t0, t2 - t1)
