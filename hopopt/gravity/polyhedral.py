@@ -255,6 +255,13 @@ class PolyhedralGravity(GravityModel):
         return self.grho * vol, self.grho * first, self.grho * Q
 
     def _evaluate(self, points: np.ndarray, tensor: bool) -> GravityEval:
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points must have shape (n, 3) [m], got {points.shape}")
+        if not np.isfinite(points).all():
+            bad = np.argwhere(~np.isfinite(points).all(axis=1)).ravel()
+            raise ValueError(f"points hold non-finite values at row(s) {bad[:5].tolist()}: "
+                             f"{points[bad[0]].tolist()}; pass finite coordinates in metres")
         n = len(points)
         self.evaluations += n
         rn = np.sqrt(np.einsum("ij,ij->i", points, points))
