@@ -71,10 +71,13 @@ def itokawa(path=None, resolution: str = "full", *, density: float = ITOKAWA_DEN
         raise ValueError(f"resolution={resolution!r}: use one of {sorted(_ITOKAWA_FILES)}")
     p = Path(path) if path is not None else data_dir() / "itokawa" / _ITOKAWA_FILES[resolution]
     if not p.exists():
+        where = ("" if path is not None else
+                 f" Expected {_ITOKAWA_FILES[resolution]} under $HOPOPT_DATA/itokawa/ (default ../shared/data "
+                 "beside the repo).")
         raise FileNotFoundError(
-            f"Itokawa shape model not found at {p}. Expected {_ITOKAWA_FILES[resolution]} under "
-            "$HOPOPT_DATA/itokawa/ (default ../shared/data beside the repo). The Gaskell Itokawa "
-            "shape model is public NASA PDS data (HAY-A-AMICA-5-ITOKAWASHAPE-V1.0, ver64q).")
+            f"Itokawa shape model not found at {p}.{where} The Gaskell Itokawa shape model is public NASA "
+            "PDS data (HAY-A-AMICA-5-ITOKAWASHAPE-V1.0, ver64q; OBJ, .tab plate or ICQ files are read). "
+            "hopopt.bodies.itokawa_like() needs no data file.")
     return Body.from_file(p, density=density, rotation_period=rotation_period, units="m",
                           name=f"itokawa_{resolution}")
 
