@@ -5,7 +5,7 @@
  *   g = -G rho sum_f n_f Phi_f,   T = -G rho sum_f n_f (grad Phi_f)^T,
  *   U = (G rho / 2) sum_f h_f Phi_f,  h_f = n_f . (p_f - r)
  *     = (G rho / 2) [sum_f d_f Phi_f - r . sum_f n_f Phi_f],  d_f = n_f . p_f,
- *   solid angle  w_f = n_f . grad Phi_f  (sum: 0 outside, -4 pi inside).
+ *   solid angle  w_f = n_f . grad Phi_f  (sum: 0 outside, 4 pi inside).
  * Exact per facet (W&S edge/facet terms, u_e outward in-plane edge normals):
  *   Phi_f = sum_e (u_e . r_e) L_e - h_f w_f,  grad Phi_f = -sum_e u_e L_e + n_f w_f.
  * A node of the facet tree is replaced by its Cartesian multipole expansion
@@ -47,9 +47,10 @@ typedef struct {
     double gp[9];    /* sum n_i dPhi/dr_j */
     double w;        /* solid angle */
     int64_t nnear, nfar;
+    int on_surface;  /* within stol of a facet (counts as outside) */
 } acc_t;
 
-static inline void facet_exact(const double *restrict F, const double r[3], int want_t, acc_t *a)
+static inline void facet_exact(const double *restrict F, const double r[3], int want_t, double stol, acc_t *a)
 {
     double p[3][3], d[3];
     for (int i = 0; i < 3; ++i) {
@@ -78,6 +79,15 @@ static inline void facet_exact(const double *restrict F, const double r[3], int 
     double w = 0;
     if (num != 0) w = 2.0 * atan2(num, dd); /* in the facet's plane: mean of the one-sided limits */
     const double h = n[0] * p[0][0] + n[1] * p[0][1] + n[2] * p[0][2];
+    if (fabs(h) <= stol && !a->on_surface) {
+        /* within stol of the plane: on the surface if the projection is in the (stol-grown) triangle */
+        int in = 1;
+        for (int e = 0; e < 3; ++e) {
+            const double *ue = u + 3 * e;
+            in &= ue[0] * p[e][0] + ue[1] * p[e][1] + ue[2] * p[e][2] >= -stol;
+        }
+        a->on_surface = in;
+    }
     phi -= h * w;
     a->uh += h * phi;
     a->pn[0] += n[0] * phi; a->pn[1] += n[1] * phi; a->pn[2] += n[2] * phi;
@@ -170,7 +180,7 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
                        double grho, const double *restrict ctl, double *restrict out,
                        int64_t *restrict stats)
 {
-    /* ctl: eps, body volume, body centre (3), body radius.  A node is expanded when
+    /* ctl: eps, body volume, body centre (3), body radius, surface tolerance [m].  A node is expanded when
      * radius < theta * D and its truncation bound A (b/D)^(p+1) / (D - b) is below
      * eps * V / max(|r - c_body|, R_body)^2 (the field scale |g| / (G rho)). */
     const double ex = r[0] - ctl[2], ey = r[1] - ctl[3], ez = r[2] - ctl[4];
@@ -197,7 +207,7 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
         const int64_t c0 = (int64_t)N[4], c1 = (int64_t)N[5];
         if (c0 < 0) { /* leaf: facets [start, start + count) */
             const int64_t s = -1 - c0;
-            for (int64_t f = s; f < s + c1; ++f) facet_exact(facets + FREC * f, r, want_t, &a);
+            for (int64_t f = s; f < s + c1; ++f) facet_exact(facets + FREC * f, r, want_t, ctl[6], &a);
         } else {
             /* push the farther child first so the nearer one is summed first */
             stack[sp++] = c1;
@@ -219,9 +229,10 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
     } else {
         for (int j = 4; j < 13; ++j) out[j] = 0.0;
     }
-    /* Laplacian -G rho sum w: the sum is 0 outside (snap the expansions' small error), -2 pi on a facet */
-    out[13] = fabs(a.w) < 1.0 ? 0.0 : -grho * a.w;
-    out[14] = a.w;
+    /* Laplacian -G rho sum w: the sum is 0 outside (snap the expansions' small error), 2 pi on a facet
+     * (reported for every point within stol of the surface, whichever side) */
+    out[13] = a.on_surface ? -2.0 * HOPOPT_PI * grho : (fabs(a.w) < 1.0 ? 0.0 : -grho * a.w);
+    out[14] = a.on_surface ? 2.0 * HOPOPT_PI : a.w;
     stats[0] += a.nnear;
     stats[1] += a.nfar;
 }
@@ -236,7 +247,7 @@ int hopopt_fast_max_threads(void)
 }
 
 /* Evaluate np points.  Returns -1 - p if point p is not finite (nothing evaluated),
- * otherwise the number of points inside the body (solid-angle sum < -3 pi), which
+ * otherwise the number of points inside the body (solid-angle sum > 3 pi), which
  * the caller must re-evaluate.  stats[0], stats[1] += facets summed exactly, node
  * expansions used.  nthreads <= 0: OpenMP default. */
 int64_t hopopt_fast_eval(int64_t np, const double *pts, int64_t nnode, const double *nodes,
@@ -250,7 +261,7 @@ int64_t hopopt_fast_eval(int64_t np, const double *pts, int64_t nnode, const dou
         int64_t st[2] = {0, 0};
         for (int64_t p = 0; p < np; ++p) {
             eval_point(pts + 3 * p, nnode, nodes, facets, theta, order, want_t, grho, ctl, out + NOUT * p, st);
-            inside += out[NOUT * p + 14] < -3.0 * HOPOPT_PI;
+            inside += out[NOUT * p + 14] > 3.0 * HOPOPT_PI;
         }
         stats[0] += st[0]; stats[1] += st[1];
         return inside;
@@ -264,7 +275,7 @@ int64_t hopopt_fast_eval(int64_t np, const double *pts, int64_t nnode, const dou
     for (int64_t p = 0; p < np; ++p) {
         int64_t st[2] = {0, 0};
         eval_point(pts + 3 * p, nnode, nodes, facets, theta, order, want_t, grho, ctl, out + NOUT * p, st);
-        inside += out[NOUT * p + 14] < -3.0 * HOPOPT_PI;
+        inside += out[NOUT * p + 14] > 3.0 * HOPOPT_PI;
         s0 += st[0]; s1 += st[1];
     }
     stats[0] += s0; stats[1] += s1;

@@ -31,9 +31,9 @@ the exact field (to round-off).
 
 Validity and bad input
 ----------------------
-The traversal also returns the solid-angle sum (0 outside, -4 pi inside,
--2 pi on a facet), which classifies each point at no extra cost. Points inside
-the body (sum < -3 pi) are evaluated with the exact polyhedral field by default
+The traversal also returns the solid-angle sum (0 outside, 4 pi inside,
+2 pi on a facet), which classifies each point at no extra cost. Points inside
+the body (sum > 3 pi) are evaluated with the exact polyhedral field by default
 (``on_inside="exact"``; counted in :attr:`FastGravity.fallbacks` and logged), or
 raise ``ValueError`` with ``on_inside="raise"``. Points on the surface and
 anywhere outside, however far, are valid: far away the root expansion is used
@@ -65,8 +65,10 @@ DEFAULT_THETA = 0.5
 DEFAULT_ORDER = 3
 #: Default number of facets per leaf.
 DEFAULT_LEAF_SIZE = 16
+#: Default surface tolerance [m]: closer than this to a facet counts as on the surface, not inside.
+DEFAULT_SURFACE_TOL = 1e-6
 #: Default node error bound, relative to the field scale V / max(|r - com|, R)^2 (see :class:`FastGravity`).
-DEFAULT_EPS = 1e-2
+DEFAULT_EPS = 3e-3
 
 _FREC = 25
 _NMOM = 20
@@ -163,6 +165,11 @@ class FastGravity(GravityModel):
     on_inside : {"exact", "raise"}
         Points inside the body: evaluate them with the exact polyhedral field
         (default) or raise ``ValueError``.
+    surface_tol : float [m], default :data:`DEFAULT_SURFACE_TOL`
+        Points within this distance of a facet (either side) count as on the
+        surface: evaluated by the tree, never "inside", Laplacian -2 pi G rho.
+        This keeps launch and landing points that round-off puts a hair
+        inside the mesh on the fast path.
     threads : int or None
         OpenMP threads for batches (default ``$HOPOPT_THREADS`` or all cores).
 
@@ -189,7 +196,7 @@ class FastGravity(GravityModel):
 
     def __init__(self, body, *, theta: float = DEFAULT_THETA, order: int = DEFAULT_ORDER,
                  leaf_size: int = DEFAULT_LEAF_SIZE, eps: float = DEFAULT_EPS, on_inside: str = "exact",
-                 threads: int | None = None):
+                 surface_tol: float = DEFAULT_SURFACE_TOL, threads: int | None = None):
         try:
             theta = float(theta)
         except (TypeError, ValueError):
@@ -202,6 +209,12 @@ class FastGravity(GravityModel):
             raise ValueError(f"eps must be a number > 0 (inf: theta alone), got {eps!r}") from None
         if not eps > 0:
             raise ValueError(f"eps must be > 0 (relative node error bound; inf: theta alone), got {eps!r}")
+        try:
+            surface_tol = float(surface_tol)
+        except (TypeError, ValueError):
+            raise ValueError(f"surface_tol must be a number >= 0 [m], got {surface_tol!r}") from None
+        if not (surface_tol >= 0 and np.isfinite(surface_tol)):
+            raise ValueError(f"surface_tol must be finite and >= 0 [m], got {surface_tol!r}")
         if order not in (0, 1, 2, 3):
             raise ValueError(f"order must be 0, 1, 2 or 3 (multipole order), got {order!r}")
         if not isinstance(leaf_size, (int, np.integer)) or leaf_size < 1:
@@ -216,6 +229,7 @@ class FastGravity(GravityModel):
         self.body = body
         self.theta, self.order, self.leaf_size, self.on_inside = theta, int(order), int(leaf_size), on_inside
         self.eps = eps
+        self.surface_tol = surface_tol
         self.density = float(body.density)
         self.grho = _config.G * self.density
         V = np.ascontiguousarray(body.mesh.vertices, dtype=np.float64)
@@ -235,7 +249,8 @@ class FastGravity(GravityModel):
         self._lib.hopopt_fast_build(self.n_nodes, *(x.ctypes.data for x in links), self._facets.ctypes.data,
                                     self.threads, self._nodes.ctypes.data)
         com = np.asarray(body.center_of_mass, dtype=np.float64)
-        self._ctl = np.array([self.eps, float(body.volume), *com, float(np.sqrt(((V - com) ** 2).sum(1)).max())])
+        self._ctl = np.array([self.eps, float(body.volume), *com, float(np.sqrt(((V - com) ** 2).sum(1)).max()),
+                              self.surface_tol])
         self._exact = None
         self.evaluations = 0
         self.fallbacks = 0
@@ -293,7 +308,7 @@ class FastGravity(GravityModel):
         U, g, lap = out[:, 0], out[:, 1:4], out[:, 13]
         T = out[:, 4:13].reshape(n, 3, 3) if tensor else None
         if n_inside:
-            idx = np.flatnonzero(out[:, 14] < -3.0 * math.pi)
+            idx = np.flatnonzero(out[:, 14] > 3.0 * math.pi)
             if self.on_inside == "raise":
                 raise ValueError(
                     f"{len(idx)} point(s) lie inside the body (first: row {idx[0]}, {points[idx[0]].tolist()} m); "
