@@ -1,0 +1,141 @@
+"""Exact polyhedral gravity: per-point cost next to polyhedral-gravity, in one run.
+
+Usage::
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/gravity.py [--models full,4k] [--batch 1000] [--single 30]
+
+Prints, per model, the time per field point [ms] and per facet [ns] of
+
+* ``polyhedral-gravity`` 3.x (``GravityEvaluable``, integrity check disabled:
+  its orientation check misfires on metre meshes), serial and parallel; it
+  always returns U, g and the tensor;
+* hopopt's C kernel (U+g, and U+g+tensor) on 1 thread and on all cores, for
+  single points (one ``body.evaluate`` call each, Python overhead included)
+  and batches;
+* the CasADi Functions of :mod:`hopopt.gravity.symbolic` (callback and
+  symbolic; value, and value + Jacobian = tensor), single points.
+
+``ratio`` is the time over polyhedral-gravity's *serial* time for the same
+case (single or batch); the targets are <= 0.25 for U+g and <= 0.4 with the
+tensor. Timings are the best of ``--repeat`` runs; the machine's load average
+is printed because other jobs inflate them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from hopopt import bodies  # noqa: E402
+from hopopt.gravity import symbolic  # noqa: E402
+
+
+def best(fn, repeat):
+    t = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        t = min(t, time.perf_counter() - t0)
+    return t
+
+
+def points(body, n, seed):
+    """Mixed field points: half exterior (1-3 radii), half inside the bounding box."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    ext = d * body.radius * rng.uniform(1.0, 3.0, (n, 1))
+    box = rng.uniform(body.mesh.bounds[0], body.mesh.bounds[1], (n, 3))
+    pts = np.where((np.arange(n) % 2 == 0)[:, None], ext, box)
+    return np.ascontiguousarray(pts)
+
+
+def bench_model(res, n_batch, n_single, repeat, casadi_points):
+    import polyhedral_gravity as pg
+
+    body = bodies.itokawa(resolution=res)
+    nf = len(body.mesh.faces)
+    model = body.gravity
+    batch = points(body, n_batch, 1)
+    single = batch[:n_single]
+    poly = pg.Polyhedron((body.mesh.vertices, body.mesh.faces), body.density,
+                         integrity_check=pg.PolyhedronIntegrity.DISABLE)
+    ev = pg.GravityEvaluable(poly)
+    ev(single[0], parallel=False)  # warm up its caches
+    rows = []
+
+    def row(case, impl, seconds, n, ref=None):
+        per = seconds / n
+        rows.append((case, impl, per, ref))
+        return per
+
+    # --- polyhedral-gravity (always U, g and tensor)
+    ref_single = best(lambda: [ev(p, parallel=False) for p in single], repeat) / n_single
+    row("single", "polyhedral-gravity serial", ref_single * n_single, n_single, ref_single)
+    row("single", "polyhedral-gravity parallel",
+        best(lambda: [ev(p, parallel=True) for p in single], repeat), n_single, ref_single)
+    ref_batch = best(lambda: ev(batch, parallel=False), 1) / n_batch
+    row("batch", "polyhedral-gravity serial", ref_batch * n_batch, n_batch, ref_batch)
+    row("batch", "polyhedral-gravity parallel", best(lambda: ev(batch, parallel=True), 1), n_batch, ref_batch)
+
+    # --- hopopt C kernel
+    body.evaluate(single[0])  # build/load the kernel
+    threads0 = model.threads
+    for threads, label in ((1, "1 thread"), (0, f"{os.cpu_count()} threads")):
+        model.threads = threads
+        for tensor, what in ((False, "U+g"), (True, "U+g+T")):
+            t = best(lambda tensor=tensor: [body.evaluate(p, tensor) for p in single], repeat)
+            row("single", f"hopopt C {what}, {label}", t, n_single, ref_single)
+            t = best(lambda tensor=tensor: body.evaluate(batch, tensor), max(1, repeat - 1))
+            row("batch", f"hopopt C {what}, {label}", t, n_batch, ref_batch)
+    model.threads = threads0
+
+    # --- CasADi forms (single points; the default thread setting)
+    import casadi as ca
+
+    cpts = single[:casadi_points]
+    for kind in symbolic.KINDS:
+        t0 = time.perf_counter()
+        f = symbolic.gravity_function(body, kind)
+        r = ca.MX.sym("r", 3)
+        U, g = f(r)
+        jac = ca.Function("gravity_jac", [r], [U, g, ca.jacobian(g, r)])
+        build = time.perf_counter() - t0
+        f(cpts[0])
+        jac(cpts[0])
+        t = best(lambda f=f: [f(p) for p in cpts], repeat)
+        row("single", f"CasADi {kind} U+g (build {build:.2f} s)", t, len(cpts), ref_single)
+        t = best(lambda jac=jac: [jac(p) for p in cpts], max(1, repeat - 1))
+        row("single", f"CasADi {kind} U+g+jacobian(g)", t, len(cpts), ref_single)
+    return body, nf, rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--models", default="full,4k", help="comma list of itokawa resolutions (full, 4k, 1k)")
+    ap.add_argument("--batch", type=int, default=1000, help="points per batch")
+    ap.add_argument("--single", type=int, default=30, help="single-point calls timed")
+    ap.add_argument("--casadi-points", type=int, default=10, help="single points for the CasADi rows")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    print(f"load average before: {os.getloadavg()[0]:.2f} (2 cores); OPENBLAS_NUM_THREADS="
+          f"{os.environ.get('OPENBLAS_NUM_THREADS')}")
+    for res in args.models.split(","):
+        body, nf, rows = bench_model(res, args.batch, args.single, args.repeat, args.casadi_points)
+        print(f"\n### Itokawa {res}: {nf} facets, {len(body.mesh.vertices)} vertices "
+              f"(batch {args.batch}, single {args.single} points)")
+        print("| case | implementation | ms / point | ns / facet | ratio vs p-g serial |")
+        print("|---|---|---:|---:|---:|")
+        for case, impl, per, ref in rows:
+            ratio = per / ref if ref else float("nan")
+            print(f"| {case} | {impl} | {per * 1e3:.4f} | {per / nf * 1e9:.1f} | {ratio:.3f} |")
+    print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
