@@ -98,9 +98,9 @@ _LIKE_HEAD_LOBE = (105.0 / 535.0, 110.0 / 294.0, 85.0 / 209.0)
 #: sharpness k of the log-sum-exp smooth union (larger: sharper neck)
 _LIKE_SHARPNESS = 15.0
 #: superellipsoid exponent that gives Itokawa's volume at Itokawa's dimensions (solved again at run time)
-_LIKE_EXPONENT_GUESS = 2.3997582
+_LIKE_EXPONENT_GUESS = 2.3997581849687
 _LIKE_EXPONENT_RANGE = (1.5, 8.0)
-_BISECTION_STEPS = 52
+_BISECTION_STEPS = 44  # 2e3 m / 2**44 ~ 1e-10 m
 
 
 def _lobes(dims: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -155,28 +155,36 @@ def _itokawa_like_mesh(subdivisions: int, dims: tuple, volume: float) -> tuple[n
     faces = np.ascontiguousarray(sphere.faces, dtype=np.int64)
     dims_a = np.asarray(dims, dtype=float)
 
-    def excess(p):
-        return _signed_volume(_star_mesh(sphere, dims_a, p), faces) / volume - 1.0
+    def mesh_and_excess(p):
+        v = _star_mesh(sphere, dims_a, p)
+        return v, _signed_volume(v, faces) / volume - 1.0
 
+    # secant on the exponent from the stored guess (1 mesh for the defaults, 3-5 otherwise)
     lo, hi = _LIKE_EXPONENT_RANGE
-    e_lo, e_hi = excess(lo), excess(hi)
-    if not (e_lo < 0.0 < e_hi):
-        box = float(np.prod(dims_a))
-        raise ValueError(
-            f"volume={volume:.4g} m^3 cannot be reached with dimensions={dims} m by the two-lobe shape: "
-            f"reachable {(e_lo + 1) * volume:.4g} .. {(e_hi + 1) * volume:.4g} m^3 "
-            f"({(e_lo + 1) * volume / box:.2f} .. {(e_hi + 1) * volume / box:.2f} of the bounding box)")
-    try:  # secant from the stored guess: 3-5 meshes for Itokawa's figures
-        sol = optimize.root_scalar(excess, x0=_LIKE_EXPONENT_GUESS, x1=_LIKE_EXPONENT_GUESS * 1.001,
-                                   method="secant", xtol=1e-13, rtol=1e-13, maxiter=12)
-        ok = sol.converged and lo <= sol.root <= hi and abs(excess(sol.root)) < 1e-9
-        p = sol.root
-    except (ValueError, ZeroDivisionError, RuntimeError):
-        ok = False
-    if not ok:
-        p = optimize.brentq(excess, lo, hi, xtol=1e-13, rtol=1e-13)
-    v = _star_mesh(sphere, dims_a, p)
-    log.debug("itokawa_like: subdivisions=%d exponent=%.9f volume error %.2e", subdivisions, p, excess(p))
+    p1 = _LIKE_EXPONENT_GUESS
+    v, e1 = mesh_and_excess(p1)
+    if abs(e1) >= 1e-10:
+        p0, e0 = p1, e1
+        p1 = p0 * 1.001
+        v, e1 = mesh_and_excess(p1)
+    for _ in range(20):
+        if abs(e1) < 1e-10 or e1 == e0:
+            break
+        p0, p1, e0 = p1, p1 - e1 * (p1 - p0) / (e1 - e0), e1
+        if not lo <= p1 <= hi:
+            break
+        v, e1 = mesh_and_excess(p1)
+    if not (lo <= p1 <= hi and abs(e1) < 1e-10):  # far from the guess (other figures): bracket and bisect
+        e_lo, e_hi = mesh_and_excess(lo)[1], mesh_and_excess(hi)[1]
+        if not (e_lo < 0.0 < e_hi):
+            box = float(np.prod(dims_a))
+            raise ValueError(
+                f"volume={volume:.4g} m^3 cannot be reached with dimensions={dims} m by the two-lobe shape: "
+                f"reachable {(e_lo + 1) * volume:.4g} .. {(e_hi + 1) * volume:.4g} m^3 "
+                f"({(e_lo + 1) * volume / box:.2f} .. {(e_hi + 1) * volume / box:.2f} of the bounding box)")
+        p1 = optimize.brentq(lambda p: mesh_and_excess(p)[1], lo, hi, xtol=1e-13, rtol=1e-13)
+        v, e1 = mesh_and_excess(p1)
+    log.debug("itokawa_like: subdivisions=%d exponent=%.13f volume error %.2e", subdivisions, p1, e1)
     v = v - trimesh.Trimesh(v, faces, process=False).center_mass  # origin at the centre of mass
     v.setflags(write=False)
     faces.setflags(write=False)
