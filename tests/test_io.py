@@ -271,3 +271,11 @@ def test_open_mesh_file_raises_mesh_error(tmp_path):
     p = write_shape(tmp_path / "open.obj", ico.vertices, ico.faces[:-2])
     with pytest.raises(MeshError, match="open.*not watertight"):
         Body.from_file(p, density=2000.0, rotation_period=3600.0)
+
+
+def test_fortran_exponents(tmp_path):
+    p = tmp_path / "tetra_d.tab"
+    p.write_text("4\n1 0.0D+00 0.0D+00 0.0D+00\n2 1.0D-01 0.0D+00 0.0D+00\n3 0.0D+00 1.0D-01 0.0D+00\n"
+                 "4 0.0D+00 0.0D+00 1.0D-01\n4\n1 1 3 2\n2 1 2 4\n3 1 4 3\n4 2 3 4\n")
+    v, _ = read_shape(p)
+    np.testing.assert_allclose(v[3], [0.0, 0.0, 0.1])

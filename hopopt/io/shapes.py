@@ -22,6 +22,7 @@ Units are those of the file; :meth:`hopopt.Body.from_file` converts and checks t
 from __future__ import annotations
 
 import logging
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -153,7 +154,22 @@ def _sniff(lines: list[str]) -> str | None:
     return None
 
 
+def _fromstring(rows: list[str]) -> np.ndarray | None:
+    """All numbers of ``rows`` as one flat float array, or None if any token is not a number."""
+    if not rows:
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", DeprecationWarning)  # older NumPy warns on unparsable text
+            return np.fromstring(" ".join(rows), sep=" ")
+    except (ValueError, DeprecationWarning):
+        return None
+
+
 def _floats(rows: list[str], ncols: int, what: str, path: Path) -> np.ndarray:
+    flat = _fromstring(rows)  # fast path: every row holds exactly ncols numbers
+    if flat is not None and flat.size == len(rows) * ncols and len(rows[0].split()) == ncols:
+        return flat.reshape(-1, ncols)
     try:
         a = np.array([r.split()[:ncols] for r in rows], dtype=float)
     except ValueError:
@@ -185,17 +201,18 @@ def _check_indices(faces: np.ndarray, nv: int, path: Path) -> np.ndarray:
 
 
 def _parse_vf(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
-    vrows, polys = [], []
-    for s in lines:
-        tag = s[0].lower()
-        if tag == "v" and s[1:2].isspace():
-            vrows.append(s[1:])
-        elif tag == "f" and s[1:2].isspace():
-            polys.append([int(t.split("/")[0]) for t in s[1:].split()])
+    vrows = [s[1:] for s in lines if s[0] in "vV" and s[1:2].isspace()]
+    frows = [s[1:] for s in lines if s[0] in "fF" and s[1:2].isspace()]
     if not vrows:
         raise ShapeFormatError(f"{path}: no 'v x y z' lines")
     vertices = _floats(vrows, 3, "vertex", path)
-    faces = _triangulate(polys)
+    faces = None
+    flat = _fromstring(frows) if frows and "/" not in frows[0] else None
+    if flat is not None:
+        if flat.size == 3 * len(frows) and len(frows[0].split()) == 3 and np.all(flat == np.round(flat)):
+            faces = flat.astype(np.int64).reshape(-1, 3)
+    if faces is None:  # polygons, 'f i/t/n' tokens or ragged lines
+        faces = _triangulate([[int(t.split("/")[0]) for t in r.split()] for r in frows])
     if len(faces) and faces.min() > 0:
         faces = faces - 1  # 1-based (the PDS and OBJ convention)
     else:
