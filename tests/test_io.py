@@ -279,3 +279,10 @@ def test_fortran_exponents(tmp_path):
                  "4 0.0D+00 0.0D+00 1.0D-01\n4\n1 1 3 2\n2 1 2 4\n3 1 4 3\n4 2 3 4\n")
     v, _ = read_shape(p)
     np.testing.assert_allclose(v[3], [0.0, 0.0, 0.1])
+
+
+def test_garbage_trimesh_extension(tmp_path):
+    p = tmp_path / "junk.obj"
+    p.write_text("hello\nworld\n")
+    with pytest.raises(ShapeFormatError, match=r"junk\.obj.*Accepted formats"):
+        read_shape(p)

@@ -2,7 +2,7 @@
 
 Formats read by :func:`read_shape` (and so by :meth:`hopopt.Body.from_file`):
 
-* OBJ, PLY, STL, OFF, GLB/GLTF: through trimesh.
+* OBJ, PLY, STL, OFF, GLB/GLTF (by extension): through trimesh.
 * PDS "v/f" plate text (``.tab``, ``.txt``, ...): ``v x y z`` lines, then ``f i j k`` lines,
   indices 1-based (0-based files are recognised by a 0 index).
 * PDS numbered plate text (``.tab``, ``.plt``, ``.ver``, ...): a line ``nv`` (or ``nv nf``), ``nv``
@@ -15,7 +15,7 @@ Formats read by :func:`read_shape` (and so by :meth:`hopopt.Body.from_file`):
   ``12 Q + 4`` seam vertices that the format stores twice or three times are merged by their grid
   labels, so the result is closed with ``6 Q^2 + 2`` vertices.
 
-The format is chosen by content (the first data lines) for text files and by extension otherwise.
+Files with any other extension are text files whose format is sniffed from the first data lines.
 Units are those of the file; :meth:`hopopt.Body.from_file` converts and checks them.
 """
 
@@ -32,8 +32,6 @@ log = logging.getLogger(__name__)
 
 #: extensions read by trimesh
 TRIMESH_EXTENSIONS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
-#: extensions of PDS / Gaskell text shape files (format sniffed from the content)
-TEXT_EXTENSIONS = (".tab", ".txt", ".dat", ".plt", ".ver", ".icq", ".wf", ".shape", "")
 
 ACCEPTED_FORMATS = (
     "OBJ/PLY/STL/OFF/GLB (read by trimesh); PDS plate text files (.tab/.txt/.dat/.plt/.ver) with "
@@ -111,7 +109,8 @@ def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     except Exception as exc:  # trimesh raises many types on malformed files
         raise ShapeFormatError(f"{path}: trimesh could not read it as {path.suffix} ({exc})") from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ShapeFormatError(f"{path}: no triangle mesh found (got {type(mesh).__name__})")
+        raise ShapeFormatError(f"{path}: no triangle facets found in this {path.suffix} file. "
+                               f"Accepted formats: {ACCEPTED_FORMATS}")
     if path.suffix.lower() == ".stl":  # STL stores each facet's corners separately: share them
         mesh.merge_vertices()
     return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64)
