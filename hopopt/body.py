@@ -195,6 +195,18 @@ class Body:
         return np.array([0.0, 0.0, self.spin_rate])
 
     @cached_property
+    def exact(self) -> Body:
+        """This body with the exact polyhedral field (itself if it already has it)."""
+        if self.gravity.name == "exact":
+            return self
+        return self.with_gravity("exact")
+
+    @cached_property
+    def normal_radius(self) -> float:
+        """Radius [m] over which local surface normals are averaged: the mean edge length."""
+        return float(self.mesh.edges_unique_length.mean())
+
+    @cached_property
     def radius(self) -> float:
         """Circumscribing radius about the origin [m]."""
         return float(np.sqrt((self.mesh.vertices**2).sum(1)).max())

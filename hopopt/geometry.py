@@ -121,3 +121,26 @@ class SurfaceQuery:
         if ambiguous.any():
             inside[ambiguous] = self.mesh.contains(p[ambiguous])
         return np.where(inside, -d, d), f
+
+
+def local_normals(query: SurfaceQuery, points: np.ndarray, radius: float) -> np.ndarray:
+    """Area-weighted mean outward normal (m, 3) of the facets whose centroids lie within
+    ``radius`` [m] of each point's closest surface point (the closest facet alone if none).
+
+    Smooths facet-scale noise so that launch and landing cone angles describe the
+    local terrain rather than one facet.
+    """
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    q, _, f = query.closest(p)
+    area = np.asarray(query.mesh.area_faces)
+    out = np.empty_like(p)
+    for i, (qi, fi) in enumerate(zip(q, f, strict=True)):
+        idx = query.tree.query_ball_point(qi, radius)
+        if not idx:
+            out[i] = query.normals[fi]
+            continue
+        idx = np.asarray(idx)
+        n = (query.normals[idx] * area[idx, None]).sum(0)
+        norm = np.linalg.norm(n)
+        out[i] = n / norm if norm > 0 else query.normals[fi]
+    return out

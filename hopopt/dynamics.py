@@ -1,0 +1,282 @@
+"""Rotating-frame ballistic dynamics: propagation, state transition matrix, impact location.
+
+In the body-fixed frame rotating at the constant spin omega = (0, 0, w):
+
+    r'' = g(r) - 2 omega x r' - omega x (omega x r) + d(t, r, r')
+
+with ``d`` an optional disturbance acceleration (e.g. solar radiation pressure).
+The variational equations use the analytic gravity-gradient tensor, so the
+state transition matrix Phi = d(r, v)/d(r0, v0) costs one tensor evaluation per
+right-hand side. Integration is SciPy's DOP853 (8th order, adaptive): a hop costs
+almost nothing but gravity evaluations, and a high order minimises them.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from ._validate import as_points
+from .gravity.model import GravityModel
+
+log = logging.getLogger(__name__)
+
+#: default relative tolerance of hop propagation
+RTOL = 1e-10
+
+
+@dataclass
+class Trajectory:
+    """A propagated ballistic arc in the body frame.
+
+    Attributes
+    ----------
+    t : (n,) float [s]
+        Integrator steps from 0 (or the output times ``t_eval``).
+    states : (n, 6) float [m, m/s]
+        (r, v) at ``t``; v relative to the rotating body frame.
+    stm : (6, 6) float or None
+        d(r, v)(t_end) / d(r0, v0) when requested.
+    impact_time : float or None [s]
+        First crossing of the mesh surface after lift-off (when searched).
+    impact_point : (3,) float or None [m]
+    impact_facet : int or None
+    success, message
+        From the integrator.
+    nfev : int
+        Right-hand-side evaluations.
+    gravity_evaluations : int
+        Field points evaluated (equals nfev for a single arc).
+    wall_time : float [s]
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    stm: np.ndarray | None
+    success: bool
+    message: str
+    nfev: int
+    gravity_evaluations: int
+    wall_time: float
+    impact_time: float | None = None
+    impact_point: np.ndarray | None = None
+    impact_facet: int | None = None
+    _sol: Callable | None = field(default=None, repr=False)
+
+    def state_at(self, t) -> np.ndarray:
+        """Dense output (6,) or (k, 6) at times ``t`` [s] within the arc."""
+        if self._sol is None:
+            raise RuntimeError("this trajectory has no dense output (propagated with dense=False)")
+        tt = np.asarray(t, dtype=float)
+        y = self._sol(tt)[:6]
+        return y.T if tt.ndim else y
+
+    @property
+    def final_state(self) -> np.ndarray:
+        """(6,) state at the last time."""
+        return self.states[-1]
+
+
+def _rhs_factory(model: GravityModel, w: float, stm: bool, disturbance):
+    w2 = w * w
+    ev = model.evaluate
+
+    if not stm:
+        def rhs(t, y):
+            r = y[:3]
+            g = ev(r[None, :], False).acceleration[0]
+            out = np.empty(6)
+            out[:3] = y[3:6]
+            out[3] = g[0] + 2 * w * y[4] + w2 * y[0]
+            out[4] = g[1] - 2 * w * y[3] + w2 * y[1]
+            out[5] = g[2]
+            if disturbance is not None:
+                out[3:6] += disturbance(t, y[:3], y[3:6])
+            return out
+        return rhs
+
+    C = np.array([[0.0, 2 * w, 0.0], [-2 * w, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    Wc = np.diag([w2, w2, 0.0])
+
+    def rhs_stm(t, y):
+        r = y[:3]
+        e = ev(r[None, :], True)
+        g, T = e.acceleration[0], e.gradient[0]
+        out = np.empty(42)
+        out[:3] = y[3:6]
+        out[3] = g[0] + 2 * w * y[4] + w2 * y[0]
+        out[4] = g[1] - 2 * w * y[3] + w2 * y[1]
+        out[5] = g[2]
+        if disturbance is not None:
+            out[3:6] += disturbance(t, y[:3], y[3:6])
+        P = y[6:].reshape(6, 6)
+        dP = np.empty((6, 6))
+        dP[:3] = P[3:]
+        dP[3:] = (T + Wc) @ P[:3] + C @ P[3:]
+        out[6:] = dP.reshape(-1)
+        return out
+    return rhs_stm
+
+
+def jacobi_constant(body, states) -> np.ndarray:
+    """Jacobi integral C = |v|^2 / 2 - w^2 (x^2 + y^2) / 2 - U(r) [m^2/s^2] for (n, 6) states.
+
+    Conserved on ballistic arcs (no disturbance) in the uniformly rotating frame.
+    """
+    s = np.atleast_2d(states)
+    w = body.spin_rate
+    U = body.evaluate(s[:, :3]).potential
+    return 0.5 * np.einsum("ij,ij->i", s[:, 3:], s[:, 3:]) - 0.5 * w * w * (s[:, 0] ** 2 + s[:, 1] ** 2) - U
+
+
+def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: bool = False,
+              stop_at_impact: bool = False, t_eval=None, dense: bool = True,
+              disturbance: Callable | None = None, method: str = "DOP853",
+              impact_spacing: float = 0.5, liftoff_height: float = 0.05,
+              stm_rtol: float = 1e-8) -> Trajectory:
+    """Propagate a ballistic arc in the rotating body frame.
+
+    Parameters
+    ----------
+    body : Body
+    r0 : (3,) float [m]
+    v0 : (3,) float [m/s]
+        Velocity relative to the rotating body frame.
+    tof : float [s]
+        Duration (> 0). With ``stop_at_impact`` the arc ends at the first impact
+        before ``tof`` if there is one.
+    rtol, atol : float
+        Integrator tolerances; ``atol`` defaults to ``rtol`` times the body
+        radius for positions and times the circular speed for velocities.
+    stm : bool
+        Also integrate the 6x6 state transition matrix.
+    stm_rtol : float
+        Relative tolerance of the STM entries (Newton needs few digits; a
+        looser STM tolerance saves steps).
+    stop_at_impact : bool
+        Locate the first surface crossing after lift-off (see
+        :func:`locate_impact`) and truncate the arc there.
+    t_eval : (k,) float [s], optional
+        Output times instead of the integrator's steps.
+    disturbance : callable (t, r, v) -> (3,) [m/s^2], optional
+    method : str
+        SciPy ``solve_ivp`` method.
+    impact_spacing : float [m]
+        Spacing of the samples that search for an impact.
+    liftoff_height : float [m]
+        Height the arc must reach before a crossing counts as an impact.
+
+    Returns
+    -------
+    Trajectory
+    """
+    (r0,), _ = as_points(r0, "r0")
+    (v0,), _ = as_points(v0, "v0")
+    tof = float(tof)
+    if not np.isfinite(tof) or tof <= 0:
+        raise ValueError(f"tof must be finite and > 0 [s], got {tof!r}")
+    model = body.gravity
+    n0 = getattr(model, "evaluations", 0)
+    y0 = np.concatenate([r0, v0])
+    R = body.radius
+    vc = np.sqrt(body.gm / R)
+    scale = np.array([R, R, R, vc, vc, vc])
+    if stm:
+        y0 = np.concatenate([y0, np.eye(6).reshape(-1)])
+        # columns of Phi: d/d r0 (dimensionless / 1/s) and d/d v0 (s / dimensionless)
+        tsc = max(tof, 1.0)
+        blk = np.block([[np.ones((3, 3)), tsc * np.ones((3, 3))], [np.ones((3, 3)) / tsc, np.ones((3, 3))]])
+        scale = np.concatenate([scale, blk.reshape(-1)])
+    rt = np.full(len(y0), float(rtol))
+    if stm:
+        rt[6:] = max(float(stm_rtol), float(rtol))
+    if atol is None:
+        atol = rt * scale
+    rhs = _rhs_factory(model, body.spin_rate, stm, disturbance)
+    t0 = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, tof), y0, method=method, rtol=rt, atol=atol,
+                    dense_output=dense or stop_at_impact, t_eval=t_eval)
+    traj = Trajectory(
+        t=sol.t, states=sol.y[:6].T.copy(), stm=sol.y[6:, -1].reshape(6, 6).copy() if stm else None,
+        success=bool(sol.success), message=str(sol.message), nfev=int(sol.nfev),
+        gravity_evaluations=int(getattr(model, "evaluations", n0) - n0),
+        wall_time=0.0, _sol=sol.sol)
+    if stop_at_impact and sol.success:
+        hit = locate_impact(body, traj, spacing=impact_spacing, liftoff_height=liftoff_height)
+        if hit is not None:
+            ti, pi, fi = hit
+            traj.impact_time, traj.impact_point, traj.impact_facet = ti, pi, fi
+            keep = traj.t < ti
+            traj.t = np.append(traj.t[keep], ti)
+            traj.states = np.vstack([traj.states[keep], traj.state_at(ti)])
+            if stm:
+                log.debug("stop_at_impact: the STM refers to tof, not the impact time")
+    traj.wall_time = time.perf_counter() - t0
+    return traj
+
+
+def sample_arc(traj: Trajectory, spacing: float = 0.5, min_samples: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """Times (k,) and positions (k, 3) along the arc, about ``spacing`` metres apart."""
+    r = traj.states[:, :3]
+    length = float(np.linalg.norm(np.diff(r, axis=0), axis=1).sum())
+    k = int(min(max(min_samples, np.ceil(length / spacing) + 1), 20000))
+    ts = np.linspace(traj.t[0], traj.t[-1], k)
+    return ts, traj.state_at(ts)[:, :3]
+
+
+def locate_impact(body, traj: Trajectory, *, spacing: float = 0.5, liftoff_height: float = 0.05):
+    """First crossing of the mesh surface after lift-off.
+
+    The arc is sampled about ``spacing`` metres apart; the first sample inside
+    the body after the arc has risen ``liftoff_height`` above the surface
+    brackets the crossing, the segment is intersected with the mesh to find the
+    facet, and the time is refined on the dense output by Brent's method on
+    that facet's plane (to ~1e-12 s). Obstacles thinner than ``spacing`` can be
+    missed.
+
+    Returns
+    -------
+    (t_impact [s], point (3,) [m], facet int) or None if the arc stays outside.
+    """
+    ts, rs = sample_arc(traj, spacing)
+    h, _ = body.surface.signed_height(rs)
+    above = np.nonzero(h > liftoff_height)[0]
+    if len(above) == 0:
+        return None
+    first = above[0]
+    inside = np.nonzero(h[first:] < 0)[0]
+    if len(inside) == 0:
+        return None
+    k = first + inside[0]
+    ta, tb = ts[k - 1], ts[k]
+    a, b = rs[k - 1], rs[k]
+    locs, _, tri = body.mesh.ray.intersects_location(a[None], (b - a)[None], multiple_hits=True)
+    along = (locs - a) @ (b - a) / max(np.dot(b - a, b - a), 1e-300)
+    ok = (along >= -1e-9) & (along <= 1 + 1e-9)
+    if ok.any():
+        j = np.nonzero(ok)[0][np.argmin(along[ok])]
+        f = int(tri[j])
+        n = body.mesh.face_normals[f]
+        p = body.mesh.triangles[f][0]
+
+        def plane(t):
+            return float(np.dot(traj.state_at(t)[:3] - p, n))
+        fa, fb = plane(ta), plane(tb)
+        if fa > 0 > fb or fa == 0 or fb == 0:
+            ti = brentq(plane, ta, tb, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+            return ti, traj.state_at(ti)[:3], f
+    # fall back: bisection on the signed height
+    for _ in range(60):
+        tm = 0.5 * (ta + tb)
+        hm, fm = body.surface.signed_height(traj.state_at(tm)[:3][None])
+        if hm[0] < 0:
+            tb = tm
+        else:
+            ta = tm
+    return tb, traj.state_at(tb)[:3], int(body.surface.closest(traj.state_at(tb)[:3][None])[2][0])

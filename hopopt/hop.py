@@ -1,0 +1,343 @@
+"""Single ballistic hop: rotating-frame Lambert guess, then shooting Newton with the STM.
+
+The paper's method (Kalita & Thangavelautham, "Ballistic hopping", Eqs. 3-6):
+start from the two-body Lambert solution, propagate, and update the launch
+velocity by dv = Phi_rv^-1 dr with the state transition matrix Phi_rv = dr/dv0.
+hopopt solves the Lambert guess in the inertial frame (target rotated by
+w * tof), which is exact for a point mass, and damps the Newton step by
+backtracking on the miss distance so it converges where plain Newton wanders.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ._validate import as_points
+from .dynamics import RTOL, Trajectory, _rhs_factory, propagate, sample_arc
+from .geometry import local_normals
+
+log = logging.getLogger(__name__)
+
+#: largest cone angle the paper admits for launch and landing [rad]
+MAX_CONE_ANGLE = np.deg2rad(45.0)
+
+
+class HopError(RuntimeError):
+    """The hop solver failed (raised with ``on_failure="raise"``)."""
+
+
+@dataclass
+class HopResult:
+    """A solved (or failed) ballistic hop, body frame, SI units.
+
+    Attributes
+    ----------
+    r0, rf : (3,) float [m]
+        Launch point and target.
+    tof : float [s]
+    v0 : (3,) float [m/s]
+        Launch velocity relative to the rotating surface.
+    vf : (3,) float [m/s]
+        Arrival velocity relative to the surface.
+    t : (n,) float [s]
+    states : (n, 6) float
+        (r, v) along the arc.
+    miss : float [m]
+        |rf - r(tof)| on the field that produced the result.
+    iterations : int
+        Newton iterations (line-search trials not counted).
+    success : bool
+        ``miss <= tol`` and the integrator succeeded.
+    message : str
+    launch_angle, landing_angle : float [rad]
+        Angle of v0, and of -vf, from the local outward surface normal (the
+        paper's cone angles theta_1, theta_2).
+    escape_speed : float [m/s]
+        sqrt(2 U(r0)); ``escapes`` flags |v0| >= escape_speed.
+    clearance : float [m]
+        Lowest signed height above the mesh along the arc, away from its two
+        ends (negative: the arc passes through the body).
+    wall_time : float [s]
+    fidelity : str
+        Gravity model that produced v0 ("exact", "fast", "point_mass", or
+        "fast+exact" after a polish on the exact field).
+    gravity_evaluations : int
+    polish_iterations : int
+    history : list of float
+        Miss [m] after the guess and after each Newton iteration.
+    v0_guess : (3,) float [m/s]
+        The rotating-frame Lambert guess.
+    """
+
+    r0: np.ndarray
+    rf: np.ndarray
+    tof: float
+    v0: np.ndarray
+    vf: np.ndarray
+    t: np.ndarray
+    states: np.ndarray
+    miss: float
+    iterations: int
+    success: bool
+    message: str
+    launch_angle: float
+    landing_angle: float
+    escape_speed: float
+    escapes: bool
+    clearance: float
+    wall_time: float
+    fidelity: str
+    gravity_evaluations: int
+    polish_iterations: int = 0
+    history: list = field(default_factory=list)
+    v0_guess: np.ndarray | None = None
+    _traj: Trajectory | None = field(default=None, repr=False, compare=False)
+    _body: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def delta_v(self) -> float:
+        """Launch speed |v0| [m/s] (the rover starts at rest on the surface)."""
+        return float(np.linalg.norm(self.v0))
+
+    @property
+    def violations(self) -> list[str]:
+        """Why the hop is not admissible (empty when it is)."""
+        out = []
+        if not self.success:
+            out.append(f"not converged: {self.message}")
+        if self.escapes:
+            out.append(f"launch speed {self.delta_v:.4g} m/s >= escape speed {self.escape_speed:.4g} m/s")
+        if self.launch_angle > MAX_CONE_ANGLE:
+            out.append(f"launch angle {np.rad2deg(self.launch_angle):.1f} deg > 45 deg")
+        if self.landing_angle > MAX_CONE_ANGLE:
+            out.append(f"landing angle {np.rad2deg(self.landing_angle):.1f} deg > 45 deg")
+        if not self.clearance > 0:
+            out.append(f"arc passes through the body (clearance {self.clearance:.3g} m)")
+        return out
+
+    @property
+    def admissible(self) -> bool:
+        """Converged, below escape speed, both cones <= 45 deg, and clear of the surface."""
+        return not self.violations
+
+    def state_at(self, t) -> np.ndarray:
+        """Dense state (6,) or (k, 6) at times ``t`` [s] in [0, tof]."""
+        if self._traj is None:
+            raise RuntimeError("no dense trajectory stored (result loaded from disk?)")
+        return self._traj.state_at(t)
+
+    def verify(self, body=None, *, rtol: float = 1e-11, method: str = "LSODA") -> float:
+        """Re-propagate ``v0`` with an independent integrator on the exact field; arrival miss [m].
+
+        Parameters
+        ----------
+        body : Body, optional
+            Default: the exact-field version of the body that produced the hop.
+        method : str
+            SciPy integrator, different from the solver's DOP853 by default.
+        """
+        b = body if body is not None else self._body
+        if b is None:
+            raise ValueError("body is required for a result without a stored body")
+        b = b.exact
+        rhs = _rhs_factory(b.gravity, b.spin_rate, False, None)
+        R, vc = b.radius, np.sqrt(b.gm / b.radius)
+        atol = rtol * np.array([R, R, R, vc, vc, vc])
+        sol = solve_ivp(rhs, (0.0, self.tof), np.concatenate([self.r0, self.v0]), method=method,
+                        rtol=rtol, atol=atol)
+        if not sol.success:
+            raise HopError(f"verification integrator failed: {sol.message}")
+        return float(np.linalg.norm(sol.y[:3, -1] - self.rf))
+
+
+def _fail(on_failure: str, result: HopResult) -> HopResult:
+    if on_failure == "raise":
+        raise HopError(f"hop {result.r0.round(2).tolist()} -> {result.rf.round(2).tolist()} "
+                       f"(tof {result.tof:g} s) failed: {result.message}")
+    return result
+
+
+def _check_surface(body, p: np.ndarray, name: str, tol: float) -> None:
+    h = float(body.surface.signed_height(p[None])[0][0])
+    if abs(h) > tol:
+        side = "inside" if h < 0 else "above"
+        raise ValueError(f"{name}={p.round(3).tolist()} is {abs(h):.3g} m {side} the surface "
+                         f"(surface_tol={tol:g} m): pass a surface point, e.g. body.closest_point({name})[0]")
+
+
+def arc_clearance(body, traj: Trajectory, r0: np.ndarray, rf: np.ndarray, *, spacing: float = 0.5,
+                  end_zone: float | None = None) -> float:
+    """Lowest signed height [m] of the arc above the mesh, ignoring samples within
+    ``end_zone`` metres of its two ends (default: the body's normal radius)."""
+    ez = body.normal_radius if end_zone is None else float(end_zone)
+    _, rs = sample_arc(traj, spacing)
+    far = (np.linalg.norm(rs - r0, axis=1) > ez) & (np.linalg.norm(rs - rf, axis=1) > ez)
+    if not far.any():
+        return float("inf")
+    h, _ = body.surface.signed_height(rs[far])
+    return float(h.min())
+
+
+def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25,
+              on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
+              rtol: float = RTOL, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
+              clearance: bool = True) -> HopResult:
+    """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
+
+    Parameters
+    ----------
+    body : Body
+    r0, rf : (3,) float [m]
+        Surface points (within ``surface_tol`` of the mesh), body frame.
+    tof : float [s]
+        Time of flight, > 0.
+    tol : float [m]
+        Arrival miss for success.
+    max_iter : int
+        Newton iterations.
+    on_failure : {"raise", "return"}
+        Raise :class:`HopError` or return ``success=False`` with the reason.
+    guess : (3,) float [m/s], optional
+        Launch velocity to start from instead of the Lambert guess.
+    way : {"short", "long"}
+        Lambert transfer direction.
+    surface_tol : float [m]
+    rtol : float
+        Propagation tolerance.
+    polish_with : Body, optional
+        After converging on ``body`` (e.g. the fast field), continue Newton on
+        this body's field (e.g. the exact one) reusing the last STM, until the
+        miss there is below ``polish_tol``.
+    clearance : bool
+        Compute the arc's clearance above the mesh (costs surface queries).
+
+    Returns
+    -------
+    HopResult
+
+    Raises
+    ------
+    ValueError
+        Bad input: off-surface points, tof <= 0, non-finite numbers.
+    HopError
+        With ``on_failure="raise"``, when no converged hop is found.
+    """
+    t_start = time.perf_counter()
+    (r0,), _ = as_points(r0, "r0")
+    (rf,), _ = as_points(rf, "rf")
+    try:
+        tof = float(tof)
+    except (TypeError, ValueError):
+        raise ValueError(f"tof must be a number [s], got {tof!r}") from None
+    if not np.isfinite(tof) or tof <= 0:
+        raise ValueError(f"tof must be finite and > 0 [s], got {tof!r}")
+    if on_failure not in ("raise", "return"):
+        raise ValueError(f"on_failure={on_failure!r}: use 'raise' or 'return'")
+    if not tol > 0:
+        raise ValueError(f"tol must be > 0 [m], got {tol!r}")
+    _check_surface(body, r0, "r0", surface_tol)
+    _check_surface(body, rf, "rf", surface_tol)
+    model = body.gravity
+    n_eval0 = getattr(model, "evaluations", 0)
+
+    if guess is None:
+        from .lambert import hop_guess
+        v, _ = hop_guess(body.gm, body.omega, r0, rf, tof, center=body.center_of_mass, way=way,
+                         normal=body.surface_normal(r0))
+        v = np.asarray(v, dtype=float)
+    else:
+        (v,), _ = as_points(guess, "guess")
+    v_guess = v.copy()
+
+    def shoot(vel, stm=True):
+        tr = propagate(body, r0, vel, tof, rtol=rtol, stm=stm)
+        return tr, rf - tr.final_state[:3]
+
+    traj, dr = shoot(v)
+    miss = float(np.linalg.norm(dr))
+    history = [miss]
+    it = 0
+    message = "converged"
+    ok = traj.success
+    while ok and miss > tol and it < max_iter:
+        it += 1
+        J = traj.stm[:3, 3:6]
+        try:
+            dv = np.linalg.solve(J, dr)
+        except np.linalg.LinAlgError:
+            dv = np.linalg.lstsq(J, dr, rcond=None)[0]
+        # keep a step within the speed scale of the hop: big jumps leave the basin
+        vs = max(np.linalg.norm(v), 1e-6)
+        if np.linalg.norm(dv) > vs:
+            dv *= vs / np.linalg.norm(dv)
+        alpha, accepted = 1.0, False
+        for _ in range(10):
+            tr_try, dr_try = shoot(v + alpha * dv)
+            m_try = float(np.linalg.norm(dr_try))
+            if tr_try.success and m_try < (1 - 1e-4 * alpha) * miss:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            message = f"Newton stalled after {it} iterations: no step reduces the miss of {miss:.4g} m"
+            ok = False
+            break
+        v, traj, dr, miss = v + alpha * dv, tr_try, dr_try, m_try
+        history.append(miss)
+        log.debug("hop Newton %d: miss %.3e m (step %.3g)", it, miss, alpha)
+    if not traj.success:
+        ok, message = False, f"integrator failed: {traj.message}"
+    elif ok and miss > tol:
+        ok, message = False, f"no convergence in {max_iter} iterations (miss {miss:.4g} m > tol {tol:g} m)"
+    fidelity = model.name
+    n_polish = 0
+    if ok and polish_with is not None:
+        J = traj.stm[:3, 3:6]
+        pol_model = polish_with.gravity
+        pe0 = getattr(pol_model, "evaluations", 0)
+        tr_p = propagate(polish_with, r0, v, tof, rtol=rtol)
+        dr_p = rf - tr_p.final_state[:3]
+        miss_p = float(np.linalg.norm(dr_p))
+        while miss_p > polish_tol and n_polish < max_polish:
+            n_polish += 1
+            v = v + np.linalg.solve(J, dr_p)
+            tr_p = propagate(polish_with, r0, v, tof, rtol=rtol)
+            dr_p = rf - tr_p.final_state[:3]
+            miss_p = float(np.linalg.norm(dr_p))
+            history.append(miss_p)
+        traj, miss = tr_p, miss_p
+        fidelity = f"{model.name}+{pol_model.name}"
+        n_eval0 -= getattr(pol_model, "evaluations", 0) - pe0
+        if miss_p > polish_tol:
+            ok, message = False, f"polish on the {pol_model.name} field left a miss of {miss_p:.4g} m"
+        body_out = polish_with
+    else:
+        body_out = body
+    # diagnostics
+    state_f = traj.final_state
+    vf = state_f[3:6].copy()
+    n0, nf = local_normals(body.surface, np.stack([r0, rf]), body.normal_radius)
+    sp0, spf = np.linalg.norm(v), np.linalg.norm(vf)
+    launch = float(np.arccos(np.clip(v @ n0 / sp0, -1, 1))) if sp0 > 0 else 0.0
+    landing = float(np.arccos(np.clip(-vf @ nf / spf, -1, 1))) if spf > 0 else 0.0
+    v_esc = float(body.escape_speed(r0))
+    clr = arc_clearance(body, traj, r0, rf) if clearance else float("nan")
+    res = HopResult(
+        r0=r0, rf=rf, tof=tof, v0=v, vf=vf, t=traj.t, states=traj.states, miss=miss, iterations=it,
+        success=bool(ok), message=message, launch_angle=launch, landing_angle=landing,
+        escape_speed=v_esc, escapes=bool(sp0 >= v_esc), clearance=clr,
+        wall_time=time.perf_counter() - t_start, fidelity=fidelity,
+        gravity_evaluations=int(getattr(model, "evaluations", 0) - n_eval0),
+        polish_iterations=n_polish, history=history, v0_guess=v_guess, _traj=traj, _body=body_out)
+    if res.success and res.escapes:
+        res.message += f"; launch speed {sp0:.4g} m/s is above the escape speed {v_esc:.4g} m/s"
+    if res.success and clearance and not clr > 0:
+        res.message += f"; the arc passes through the body (clearance {clr:.3g} m)"
+    if not res.success:
+        return _fail(on_failure, res)
+    return res
