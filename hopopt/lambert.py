@@ -317,7 +317,18 @@ def _solve(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
         hx, hy, hz = nx - d * x1, ny - d * y1, nz - d * z1
         hn = sqrt(hx * hx + hy * hy + hz * hz)
         nn = sqrt(nx * nx + ny * ny + nz * nz)
-        if hn < _NORMAL_PARALLEL_SIN * nn:
+        if hn < _NORMAL_PARALLEL_SIN * nn and cos_t > 0.0:
+            # transfer angle ~0: the arc is radial (tangential speed ~ sigma ~ 0), any plane through r1 will do
+            ax, ay, az = abs(x1), abs(y1), abs(z1)
+            if ax <= ay and ax <= az:
+                hx, hy, hz = 0.0, -z1, y1
+            elif ay <= az:
+                hx, hy, hz = z1, 0.0, -x1
+            else:
+                hx, hy, hz = -y1, x1, 0.0
+            hn = sqrt(hx * hx + hy * hy + hz * hz)
+            nx, ny, nz = hx, hy, hz  # prograde = short way
+        elif hn < _NORMAL_PARALLEL_SIN * nn:
             raise LambertError(
                 f"r1 and r2 are (anti)parallel (sin(angle) = {sin_t:.1e} < {COLLINEAR_SIN:g}) and the reference "
                 f"direction normal={list(nref)} is parallel to r1, so the transfer plane is undefined; pass "
@@ -451,7 +462,9 @@ def lambert(r1, r2, tof, mu, *, prograde=True, revs=0, low_path=True, maxiter=35
         r1 perpendicular to the component of ``normal`` normal to r1, with h along that component for
         ``prograde=True``. Default plane without a hint: the one whose normal is closest to +z (the
         plane through r1 and the horizontal direction z x r1), travelled counter-clockwise about +z
-        for ``prograde=True``; if r1 is parallel to z a ``LambertError`` asks for ``normal``.
+        for ``prograde=True``. If ``normal`` (or +z) is parallel to r1: at ~0 deg the arc is radial
+        and any plane through r1 is used (``prograde=True`` then means the short, radial way); at
+        ~180 deg a ``LambertError`` asks for ``normal``.
 
     Returns
     -------
