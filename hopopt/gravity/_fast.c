@@ -101,76 +101,69 @@ static inline void facet_exact(const double *restrict F, const double r[3], int 
     a->nnear++;
 }
 
-/* Multipole of one charge: Phi and (optionally) grad Phi at R = r - c. */
-static inline double mp_phi(const double *restrict M, const double R[3], double R2, double i1, double i2,
-                            int order, int want_g, double grad[3])
+/* Multipole expansions of the four charges at once (moments interleaved M[4 * j + q], q = d, nx, ny, nz;
+ * M2 and M3 traceless, which leaves the expansion of the harmonic 1/|r - x| unchanged):
+ *   Phi = M0/R + M1.R/R^3 + 3/2 R.M2.R/R^5 + 5/2 M3[R,R,R]/R^7,
+ *   grad Phi = -M0 R/R^3 + M1/R^3 - 3 (M1.R) R/R^5 + 3 M2 R/R^5 - 15/2 (R.M2.R) R/R^7
+ *              + 15/2 M3[R,R,.]/R^7 - 35/2 M3[R,R,R] R/R^9.
+ * Written as loops over q so that the compiler evaluates the four charges in one SIMD lane set. */
+static inline void node_far(const double *restrict N, const double r[3], int order, int want_t, acc_t *a)
 {
-    const double x = R[0], y = R[1], z = R[2];
-    const double i3 = i1 * i2, i5 = i3 * i2;
-    double phi = M[0] * i1;
-    double gx = 0, gy = 0, gz = 0;
-    if (want_g) { gx = -M[0] * x * i3; gy = -M[0] * y * i3; gz = -M[0] * z * i3; }
+    const double x = r[0] - N[0], y = r[1] - N[1], z = r[2] - N[2];
+    const double R2 = x * x + y * y + z * z;
+    const double i1 = 1.0 / sqrt(R2), i2 = i1 * i1, i3 = i1 * i2, i5 = i3 * i2, i7 = i5 * i2, i9 = i7 * i2;
+    const double *restrict M = N + NHDR;
+    double ph[4], gx[4], gy[4], gz[4];
+    for (int q = 0; q < 4; ++q) {
+        const double m0 = M[q];
+        ph[q] = m0 * i1;
+        gx[q] = -m0 * x * i3; gy[q] = -m0 * y * i3; gz[q] = -m0 * z * i3;
+    }
     if (order >= 1) {
-        const double mr = M[1] * x + M[2] * y + M[3] * z;
-        phi += mr * i3;
-        if (want_g) {
-            gx += M[1] * i3 - 3 * mr * x * i5;
-            gy += M[2] * i3 - 3 * mr * y * i5;
-            gz += M[3] * i3 - 3 * mr * z * i5;
+        for (int q = 0; q < 4; ++q) {
+            const double mx = M[4 + q], my = M[8 + q], mz = M[12 + q];
+            const double mr = mx * x + my * y + mz * z;
+            ph[q] += mr * i3;
+            const double c = 3.0 * mr * i5;
+            gx[q] += mx * i3 - c * x; gy[q] += my * i3 - c * y; gz[q] += mz * i3 - c * z;
         }
     }
     if (order >= 2) {
-        const double *Q = M + 4; /* xx xy xz yy yz zz */
-        const double qx = Q[0] * x + Q[1] * y + Q[2] * z;
-        const double qy = Q[1] * x + Q[3] * y + Q[4] * z;
-        const double qz = Q[2] * x + Q[4] * y + Q[5] * z;
-        const double q2 = qx * x + qy * y + qz * z, tau = Q[0] + Q[3] + Q[5];
-        const double s = 3 * q2 - R2 * tau;
-        phi += 0.5 * s * i5;
-        if (want_g) {
-            const double i7 = i5 * i2, c = 2.5 * s * i7;
-            gx += (3 * qx - tau * x) * i5 - c * x;
-            gy += (3 * qy - tau * y) * i5 - c * y;
-            gz += (3 * qz - tau * z) * i5 - c * z;
+        const double *restrict Q = M + 16; /* xx xy xz yy yz zz */
+        for (int q = 0; q < 4; ++q) {
+            const double qx = Q[q] * x + Q[4 + q] * y + Q[8 + q] * z;
+            const double qy = Q[4 + q] * x + Q[12 + q] * y + Q[16 + q] * z;
+            const double qz = Q[8 + q] * x + Q[16 + q] * y + Q[20 + q] * z;
+            const double q2 = qx * x + qy * y + qz * z;
+            ph[q] += 1.5 * q2 * i5;
+            const double c = 7.5 * q2 * i7;
+            gx[q] += 3.0 * qx * i5 - c * x; gy[q] += 3.0 * qy * i5 - c * y; gz[q] += 3.0 * qz * i5 - c * z;
         }
     }
     if (order >= 3) {
-        const double *O = M + 10; /* xxx xxy xxz xyy xyz xzz yyy yyz yzz zzz */
-        /* v_l = O_ijl R_i R_j */
-        const double vx = O[0] * x * x + O[3] * y * y + O[5] * z * z + 2 * (O[1] * x * y + O[2] * x * z + O[4] * y * z);
-        const double vy = O[1] * x * x + O[6] * y * y + O[8] * z * z + 2 * (O[3] * x * y + O[4] * x * z + O[7] * y * z);
-        const double vz = O[2] * x * x + O[7] * y * y + O[9] * z * z + 2 * (O[4] * x * y + O[5] * x * z + O[8] * y * z);
-        const double q3 = vx * x + vy * y + vz * z;
-        const double tx = O[0] + O[3] + O[5], ty = O[1] + O[6] + O[8], tz = O[2] + O[7] + O[9];
-        const double tr = tx * x + ty * y + tz * z;
-        const double i7 = i5 * i2;
-        const double s = 15 * q3 - 9 * R2 * tr;
-        phi += s * i7 / 6.0;
-        if (want_g) {
-            const double i9 = i7 * i2, c = 7.0 * s * i9 / 6.0;
-            gx += (45 * vx - 18 * x * tr - 9 * R2 * tx) * i7 / 6.0 - c * x;
-            gy += (45 * vy - 18 * y * tr - 9 * R2 * ty) * i7 / 6.0 - c * y;
-            gz += (45 * vz - 18 * z * tr - 9 * R2 * tz) * i7 / 6.0 - c * z;
+        const double *restrict O = M + 40; /* xxx xxy xxz xyy xyz xzz yyy yyz yzz zzz */
+        const double xx = x * x, yy = y * y, zz = z * z, xy2 = 2 * x * y, xz2 = 2 * x * z, yz2 = 2 * y * z;
+        for (int q = 0; q < 4; ++q) {
+            const double o0 = O[q], o1 = O[4 + q], o2 = O[8 + q], o3 = O[12 + q], o4 = O[16 + q];
+            const double o5 = O[20 + q], o6 = O[24 + q], o7 = O[28 + q], o8 = O[32 + q], o9 = O[36 + q];
+            const double vx = o0 * xx + o3 * yy + o5 * zz + o1 * xy2 + o2 * xz2 + o4 * yz2;
+            const double vy = o1 * xx + o6 * yy + o8 * zz + o3 * xy2 + o4 * xz2 + o7 * yz2;
+            const double vz = o2 * xx + o7 * yy + o9 * zz + o4 * xy2 + o5 * xz2 + o8 * yz2;
+            const double q3 = vx * x + vy * y + vz * z;
+            ph[q] += 2.5 * q3 * i7;
+            const double c = 17.5 * q3 * i9;
+            gx[q] += 7.5 * vx * i7 - c * x; gy[q] += 7.5 * vy * i7 - c * y; gz[q] += 7.5 * vz * i7 - c * z;
         }
     }
-    if (want_g) { grad[0] = gx; grad[1] = gy; grad[2] = gz; }
-    return phi;
-}
-
-static inline void node_far(const double *restrict N, const double r[3], int order, int want_t, acc_t *a)
-{
-    const double R[3] = {r[0] - N[0], r[1] - N[1], r[2] - N[2]};
-    const double R2 = R[0] * R[0] + R[1] * R[1] + R[2] * R[2];
-    const double i1 = 1.0 / sqrt(R2), i2 = i1 * i1;
-    double gr[3];
-    const double *M = N + NHDR;
-    a->ud += mp_phi(M, R, R2, i1, i2, order, 0, gr);
+    a->ud += ph[0];
+    a->pn[0] += ph[1]; a->pn[1] += ph[2]; a->pn[2] += ph[3];
+    a->pnf[0] += ph[1]; a->pnf[1] += ph[2]; a->pnf[2] += ph[3];
     /* the solid angle needs the trace of the normal-charge gradients, the tensor all of it */
-    for (int k = 0; k < 3; ++k) {
-        const double ph = mp_phi(M + NMOM * (k + 1), R, R2, i1, i2, order, 1, gr);
-        a->pn[k] += ph; a->pnf[k] += ph;
-        a->w += gr[k];
-        if (want_t) { a->gp[3 * k] += gr[0]; a->gp[3 * k + 1] += gr[1]; a->gp[3 * k + 2] += gr[2]; }
+    a->w += gx[1] + gy[2] + gz[3];
+    if (want_t) {
+        a->gp[0] += gx[1]; a->gp[1] += gy[1]; a->gp[2] += gz[1];
+        a->gp[3] += gx[2]; a->gp[4] += gy[2]; a->gp[5] += gz[2];
+        a->gp[6] += gx[3]; a->gp[7] += gy[3]; a->gp[8] += gz[3];
     }
     a->nfar++;
 }
@@ -338,8 +331,19 @@ int hopopt_fast_build(int64_t nn, const int64_t *start, const int64_t *end, cons
                 m[19] += w * z * z * z;
             }
             const double q4[4] = {F[24], F[9], F[10], F[11]}; /* d, nx, ny, nz */
-            for (int s = 0; s < 4; ++s)
-                for (int j = 0; j < NMOM; ++j) N[NHDR + NMOM * s + j] += q4[s] * m[j];
+            for (int j = 0; j < NMOM; ++j)
+                for (int s = 0; s < 4; ++s) N[NHDR + 4 * j + s] += q4[s] * m[j];
+        }
+        /* traceless parts of the second and third moments */
+        for (int s = 0; s < 4; ++s) {
+            double *Q = N + NHDR + 16 + s, *O = N + NHDR + 40 + s;
+            const double tau = (Q[0] + Q[12] + Q[20]) / 3.0;
+            Q[0] -= tau; Q[12] -= tau; Q[20] -= tau;
+            const double tx = (O[0] + O[12] + O[20]) / 5.0;
+            const double ty = (O[4] + O[24] + O[32]) / 5.0;
+            const double tz = (O[8] + O[28] + O[36]) / 5.0;
+            O[0] -= 3 * tx; O[4] -= ty; O[8] -= tz; O[12] -= tx; O[20] -= tx;
+            O[24] -= 3 * ty; O[28] -= tz; O[32] -= ty; O[36] -= 3 * tz;
         }
         N[0] = c[0]; N[1] = c[1]; N[2] = c[2];
         N[3] = sqrt(rad2);
