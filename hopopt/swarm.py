@@ -371,6 +371,9 @@ def _hop_admissible(res, body, r_from, cone_rad: float) -> tuple[bool, str]:
         return False, f"launch angle {math.degrees(la):.1f} deg > {math.degrees(cone_rad):.0f} deg cone"
     if not (np.isfinite(lda) and lda <= cone_rad):
         return False, f"landing angle {math.degrees(lda):.1f} deg > {math.degrees(cone_rad):.0f} deg cone"
+    clr = getattr(res, "clearance", float("nan"))
+    if clr is not None and np.isfinite(clr) and not clr > 0:
+        return False, f"arc passes through the body (clearance {clr:.3g} m)"
     return True, ""
 
 

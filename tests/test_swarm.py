@@ -205,7 +205,10 @@ def test_random_layout_impossible_is_reported(sphere):
 # ---------------------------------------------------------------------- hops
 def test_execute_hops_small_case(sphere):
     if not hasattr(hopopt, "solve_hop"):
-        pytest.skip("hopopt.solve_hop not available yet (lead's hop module); hop execution untested")
+        try:
+            from hopopt.hop import solve_hop  # noqa: F401  (deploy falls back to it)
+        except ImportError:
+            pytest.skip("hopopt.solve_hop not available (lead's hop module missing); hop execution untested")
     res = deploy(sphere, 4, comm_range=70.0, max_hop=15.0, min_degree=2, iterations=2, seed=1,
                  execute_hops=True)
     assert res.hops is not None and len(res.hops) == 2
