@@ -9,9 +9,10 @@ Prints, per model, the time per field point [ms] and per facet [ns] of
 * ``polyhedral-gravity`` 3.x (``GravityEvaluable``, integrity check disabled:
   its orientation check misfires on metre meshes), serial and parallel; it
   always returns U, g and the tensor;
-* hopopt's C kernel (U+g, and U+g+tensor) on 1 thread and on all cores, for
-  single points (one ``body.evaluate`` call each, Python overhead included)
-  and batches;
+* hopopt's C kernel (U+g, and U+g+tensor) on 1 thread, on all cores, and
+  with the default thread policy ("auto": serial below 1e7 point-facet pairs
+  per call), for single points (one ``body.evaluate`` call each, Python
+  overhead included) and batches;
 * the CasADi Functions of :mod:`hopopt.gravity.symbolic` (callback and
   symbolic; value, and value + Jacobian = tensor), single points.
 
@@ -86,7 +87,8 @@ def bench_model(res, n_batch, n_single, repeat, casadi_points):
     # --- hopopt C kernel
     body.evaluate(single[0])  # build/load the kernel
     threads0 = model.threads
-    for threads, label in ((1, "1 thread"), (0, f"{os.cpu_count()} threads")):
+    ncpu = os.cpu_count() or 1
+    for threads, label in ((1, "1 thread"), (ncpu, f"{ncpu} threads"), (0, "auto threads")):
         model.threads = threads
         for tensor, what in ((False, "U+g"), (True, "U+g+T")):
             t = best(lambda tensor=tensor: [body.evaluate(p, tensor) for p in single], repeat)

@@ -24,11 +24,12 @@ static void FN(fill)(const double *restrict r, int64_t i0, int64_t i1,
     }
 }
 
-/* Raw sums over edges [e0, e1) and facets [f0, f1), added into acc[11]:
+/* Raw sums over edges [e0, e1) and facets [f0, f1), added into acc[11]
+ * (edge dyads E_dy as (6, ds) struct-of-arrays, ds = number of edges):
  * 0 U sum, 1-3 g sum, 4-9 tensor sum (xx xy xz yy yz zz), 10 solid-angle sum. */
 static void FN(sums)(const REAL *restrict buf,
                      int64_t e0, int64_t e1, const int64_t *restrict E_idx,
-                     const double *restrict E_dy, const double *restrict E_len,
+                     const double *restrict E_dy, int64_t ds, const double *restrict E_len,
                      int64_t f0, int64_t f1, const int64_t *restrict F_idx,
                      const double *restrict F_n, int want_tensor, REAL *restrict acc)
 {
@@ -44,16 +45,18 @@ static void FN(sums)(const REAL *restrict buf,
          * the product tends to zero (x log x): drop the term. */
         if (!(den > (REAL)1e-14 * len)) continue;
         const REAL L = LOG1P((REAL)2 * len / den);
-        const double *D = E_dy + 6 * k; /* xx xy xz yy yz zz */
+        /* E_dy is (6, ds) struct-of-arrays: xx xy xz yy yz zz */
+        const REAL D[6] = {(REAL)E_dy[k], (REAL)E_dy[ds + k], (REAL)E_dy[2 * ds + k],
+                           (REAL)E_dy[3 * ds + k], (REAL)E_dy[4 * ds + k], (REAL)E_dy[5 * ds + k]};
         const REAL x = a[0], y = a[1], z = a[2];
-        const REAL ex = (REAL)D[0] * x + (REAL)D[1] * y + (REAL)D[2] * z;
-        const REAL ey = (REAL)D[1] * x + (REAL)D[3] * y + (REAL)D[4] * z;
-        const REAL ez = (REAL)D[2] * x + (REAL)D[4] * y + (REAL)D[5] * z;
+        const REAL ex = D[0] * x + D[1] * y + D[2] * z;
+        const REAL ey = D[1] * x + D[3] * y + D[4] * z;
+        const REAL ez = D[2] * x + D[4] * y + D[5] * z;
         ue += (x * ex + y * ey + z * ez) * L;
         gex += ex * L; gey += ey * L; gez += ez * L;
         if (want_tensor) {
-            txx += (REAL)D[0] * L; txy += (REAL)D[1] * L; txz += (REAL)D[2] * L;
-            tyy += (REAL)D[3] * L; tyz += (REAL)D[4] * L; tzz += (REAL)D[5] * L;
+            txx += D[0] * L; txy += D[1] * L; txz += D[2] * L;
+            tyy += D[3] * L; tyz += D[4] * L; tzz += D[5] * L;
         }
     }
     REAL uf = 0, gfx = 0, gfy = 0, gfz = 0, wsum = 0;

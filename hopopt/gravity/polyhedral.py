@@ -3,8 +3,9 @@
 Three numeric paths give the same field:
 
 * a compiled C kernel (``_polyhedral.c``), built on first use and cached, that
-  shares the per-vertex terms between edges and facets and uses both cores
-  (points in parallel for batches, edges and facets split for one point);
+  shares the per-vertex terms between edges and facets, evaluates atan2 and
+  log1p a SIMD vector at a time (glibc libmvec, no -ffast-math) and, for big
+  batches, uses all cores (see ``threads`` of :class:`PolyhedralGravity`);
 * a vectorised NumPy kernel, used when no C compiler is present (with a
   warning) and in tests as a second implementation;
 * beyond :data:`~hopopt._config.GRAVITY_MULTIPOLE_FACTOR` circumscribing radii,
@@ -24,6 +25,7 @@ and compared with harmonic and mascon gravitation representations of asteroid
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import warnings
@@ -39,6 +41,12 @@ from .model import GravityEval, GravityModel
 log = logging.getLogger(__name__)
 
 _SYM = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+#: With ``threads`` unset, a call uses all cores only when (points x facets)
+#: reaches this (~0.15 s of serial work): on a busy machine each OpenMP
+#: fork/join can wait milliseconds for a descheduled thread (measured 0.9 ms
+#: serial vs 28 ms median on two threads for one 49k-facet point at load 10).
+PARALLEL_MIN_FACET_EVALS = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -200,6 +208,18 @@ def _numpy_kernel(points: np.ndarray, P: PolyhedronData, grho: float, tensor: bo
     return out
 
 
+def _locality_order(vertices: np.ndarray, faces: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Facet permutation along a Morton (Z-order) curve of the facet centroids."""
+    c = vertices[faces].mean(axis=1)
+    span = float(np.ptp(c, axis=0).max()) or 1.0
+    q = ((c - c.min(axis=0)) / span * (2**bits - 1)).astype(np.int64)
+    code = np.zeros(len(c), np.int64)
+    for i in range(bits):
+        for a in range(3):
+            code |= ((q[:, a] >> i) & 1) << (3 * i + a)
+    return np.argsort(code, kind="stable")
+
+
 def _unpack(out: np.ndarray, tensor: bool):
     T = None
     if tensor:
@@ -223,7 +243,12 @@ class PolyhedralGravity(GravityModel):
         ``"auto"`` uses the compiled kernel when a C compiler is available and
         warns once when it is not.
     threads : int or None
-        OpenMP threads for the compiled kernel (default: all cores).
+        OpenMP threads for the compiled kernel. Default (``None``, or
+        ``$HOPOPT_THREADS``): one thread for single points and small batches,
+        all cores once a batch reaches :data:`PARALLEL_MIN_FACET_EVALS`
+        point-facet pairs. An explicit ``threads > 1`` always uses that many,
+        splitting even one point's edges and facets on meshes of 16,384
+        facets or more.
     """
 
     name = "exact"
@@ -266,15 +291,16 @@ class PolyhedralGravity(GravityModel):
         self.evaluations += n
         rn = np.sqrt(np.einsum("ij,ij->i", points, points))
         far = rn > _config.GRAVITY_MULTIPOLE_FACTOR * self.radius
+        if not far.any():  # the common case: no masking or copies
+            return GravityEval(*_unpack(self._direct(points, rn, tensor), tensor))
         near = ~far
         U = np.empty(n)
         g = np.empty((n, 3))
         T = np.empty((n, 3, 3)) if tensor else None
         lap = np.zeros(n)
-        if far.any():
-            U[far], g[far], Tf = _multipole(points[far], self._moments, tensor)
-            if tensor:
-                T[far] = Tf
+        U[far], g[far], Tf = _multipole(points[far], self._moments, tensor)
+        if tensor:
+            T[far] = Tf
         if near.any():
             pts = np.ascontiguousarray(points[near])
             out = self._direct(pts, rn[near], tensor)
@@ -283,18 +309,58 @@ class PolyhedralGravity(GravityModel):
                 T[near] = Tn
         return GravityEval(U, g, T, lap)
 
-    def _direct(self, pts: np.ndarray, rn: np.ndarray, tensor: bool) -> np.ndarray:
+    @cached_property
+    def _c_arrays(self) -> tuple:
+        """The mesh as the C kernel reads it: reordered for memory locality, dyads struct-of-arrays.
+
+        Facets are sorted along a Morton (Z-order) curve of their centroids,
+        vertices renumbered in order of first use and edges sorted by their
+        first vertex, so consecutive edges and facets touch nearby vertex
+        records. The sums are order-independent up to rounding.
+        """
         P = self.data
+        fo = _locality_order(P.vertices, P.faces)
+        used, first = np.unique(P.faces[fo].ravel(), return_index=True)
+        vo = used[np.argsort(first)]
+        new = np.empty(len(P.vertices), np.int64)
+        new[vo] = np.arange(len(vo))
+        E = new[P.edges]
+        eo = np.lexsort((E.max(1), E.min(1)))
+        return (np.ascontiguousarray(P.vertices[vo]).reshape(-1),
+                np.ascontiguousarray(E[eo]).reshape(-1),
+                np.ascontiguousarray(P.edge_dyads[eo].T).reshape(-1),
+                np.ascontiguousarray(P.edge_lengths[eo]),
+                np.ascontiguousarray(new[P.faces[fo]]).reshape(-1),
+                np.ascontiguousarray(P.normals[fo]).reshape(-1))
+
+    @cached_property
+    def _c_call(self):
+        """``hopopt_poly_eval`` with untyped pointer arguments and the mesh addresses bound.
+
+        Converting the eight arrays through ``ndpointer`` costs ~3 us each per
+        call; the mesh arrays never change, so their addresses are taken once
+        (``_c_arrays`` keeps them alive).
+        """
+        vp, i64, dbl, cint = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
+        proto = ctypes.CFUNCTYPE(cint, i64, vp, vp, i64, vp, i64, vp, vp, vp, i64, vp, vp, dbl, cint, cint, vp)
+        fn = proto(("hopopt_poly_eval", self._lib))
+        V, E, D, L, F, N = self._c_arrays
+        mesh = (len(V) // 3, V.ctypes.data, len(L), E.ctypes.data, D.ctypes.data, L.ctypes.data,
+                len(F) // 3, F.ctypes.data, N.ctypes.data)
+        return fn, mesh
+
+    def _direct(self, pts: np.ndarray, rn: np.ndarray, tensor: bool) -> np.ndarray:
         if self._lib is None:
-            return _numpy_kernel(pts, P, self.grho, tensor)
-        use_ld = np.ascontiguousarray(rn > _config.GRAVITY_LONG_DOUBLE_FACTOR * self.radius, dtype=np.uint8)
+            return _numpy_kernel(pts, self.data, self.grho, tensor)
+        ld = rn > _config.GRAVITY_LONG_DOUBLE_FACTOR * self.radius
+        use_ld = np.ascontiguousarray(ld, dtype=np.uint8) if ld.any() else None
         out = np.empty((len(pts), 11))
-        rc = self._lib.hopopt_poly_eval(
-            len(pts), pts, use_ld.ctypes.data if use_ld.any() else None,
-            len(P.vertices), P.vertices.reshape(-1),
-            len(P.edges), P.edges.reshape(-1), P.edge_dyads.reshape(-1), P.edge_lengths,
-            len(P.faces), P.faces.reshape(-1), P.normals.reshape(-1),
-            self.grho, int(tensor), self.threads, out)
+        fn, mesh = self._c_call
+        nt = self.threads
+        if nt <= 0:  # auto: serial unless the batch is big enough to pay for a fork/join
+            nt = 0 if len(pts) * len(self.data.faces) >= PARALLEL_MIN_FACET_EVALS else 1
+        rc = fn(len(pts), pts.ctypes.data, None if use_ld is None else use_ld.ctypes.data, *mesh,
+                self.grho, int(tensor), int(nt), out.ctypes.data)
         if rc != 0:  # pragma: no cover
             raise MemoryError("polyhedral kernel could not allocate its work buffers")
         return out
