@@ -160,6 +160,22 @@ def test_potential_gradient_is_g(fast_4k, itokawa_4k):
     assert np.median(e) <= 1e-3 and np.percentile(e, 95) <= 1e-2
 
 
+@pytest.mark.parametrize("blend, smooth", [(0.2, True), (0.0, False)])
+def test_field_is_smooth_along_a_path(itokawa_4k, blend, smooth):
+    """The blended acceptance keeps g smooth (adaptive integrators need that); a hard switch jumps."""
+    fast = FastGravity(itokawa_4k, blend=blend)
+    p, f = itokawa_4k.sample_surface(2, seed=13)
+    worst = 0.0
+    for i in range(2):
+        d = itokawa_4k.mesh.face_normals[f[i]] + np.array([0.3, -0.2, 0.1])
+        d /= np.linalg.norm(d)
+        g = fast.evaluate(p[i] + np.arange(1.0, 120.0, 0.01)[:, None] * d).acceleration
+        d2 = np.linalg.norm(g[2:] - 2 * g[1:-1] + g[:-2], axis=1) / np.linalg.norm(g[1:-1], axis=1)
+        worst = max(worst, d2.max())
+    # smooth: h^2 |g''| / |g| ~ 1e-8..1e-7 at h = 1 cm; a jump of the expansion error (~1e-5..1e-4) shows
+    assert (worst < 2e-6) if smooth else (worst > 1e-5), worst
+
+
 def test_single_point_equals_batch(fast_4k, itokawa_4k):
     pts = shell_points(itokawa_4k, 50, seed=9)
     batch = fast_4k.evaluate(pts, True)
@@ -264,6 +280,7 @@ def test_bad_shape_raises(fast_4k):
     ({"theta": 1.0}, "theta"), ({"theta": -0.1}, "theta"), ({"theta": "x"}, "theta"),
     ({"order": 4}, "order"), ({"leaf_size": 0}, "leaf_size"), ({"leaf_size": 2.5}, "leaf_size"),
     ({"eps": 0.0}, "eps"), ({"on_inside": "ignore"}, "on_inside"), ({"surface_tol": -1.0}, "surface_tol"),
+    ({"blend": 1.0}, "blend"), ({"blend": -0.5}, "blend"),
 ])
 def test_bad_options_raise(itokawa_1k, kw, msg):
     with pytest.raises(ValueError, match=msg):

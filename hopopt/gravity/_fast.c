@@ -50,7 +50,8 @@ typedef struct {
     int on_surface;  /* within stol of a facet (counts as outside) */
 } acc_t;
 
-static inline void facet_exact(const double *restrict F, const double r[3], int want_t, double stol, acc_t *a)
+static inline void facet_exact(const double *restrict F, const double r[3], int want_t, double stol, double wt,
+                               acc_t *a)
 {
     double p[3][3], d[3];
     for (int i = 0; i < 3; ++i) {
@@ -89,11 +90,12 @@ static inline void facet_exact(const double *restrict F, const double r[3], int 
         a->on_surface = in;
     }
     phi -= h * w;
+    phi *= wt;
     a->uh += h * phi;
     a->pn[0] += n[0] * phi; a->pn[1] += n[1] * phi; a->pn[2] += n[2] * phi;
-    a->w += w;
+    a->w += wt * w;
     if (want_t) {
-        gx += n[0] * w; gy += n[1] * w; gz += n[2] * w;
+        gx = wt * (gx + n[0] * w); gy = wt * (gy + n[1] * w); gz = wt * (gz + n[2] * w);
         a->gp[0] += n[0] * gx; a->gp[1] += n[0] * gy; a->gp[2] += n[0] * gz;
         a->gp[3] += n[1] * gx; a->gp[4] += n[1] * gy; a->gp[5] += n[1] * gz;
         a->gp[6] += n[2] * gx; a->gp[7] += n[2] * gy; a->gp[8] += n[2] * gz;
@@ -107,7 +109,8 @@ static inline void facet_exact(const double *restrict F, const double r[3], int 
  *   grad Phi = -M0 R/R^3 + M1/R^3 - 3 (M1.R) R/R^5 + 3 M2 R/R^5 - 15/2 (R.M2.R) R/R^7
  *              + 15/2 M3[R,R,.]/R^7 - 35/2 M3[R,R,R] R/R^9.
  * Written as loops over q so that the compiler evaluates the four charges in one SIMD lane set. */
-static inline void node_far(const double *restrict N, const double r[3], int order, int want_t, acc_t *a)
+static inline void node_far(const double *restrict N, const double r[3], int order, int want_t, double wt,
+                            acc_t *a)
 {
     const double x = r[0] - N[0], y = r[1] - N[1], z = r[2] - N[2];
     const double R2 = x * x + y * y + z * z;
@@ -155,6 +158,7 @@ static inline void node_far(const double *restrict N, const double r[3], int ord
             gx[q] += 7.5 * vx * i7 - c * x; gy[q] += 7.5 * vy * i7 - c * y; gz[q] += 7.5 * vz * i7 - c * z;
         }
     }
+    for (int q = 0; q < 4; ++q) { ph[q] *= wt; gx[q] *= wt; gy[q] *= wt; gz[q] *= wt; }
     a->ud += ph[0];
     a->pn[0] += ph[1]; a->pn[1] += ph[2]; a->pn[2] += ph[3];
     a->pnf[0] += ph[1]; a->pnf[1] += ph[2]; a->pnf[2] += ph[3];
@@ -168,12 +172,20 @@ static inline void node_far(const double *restrict N, const double r[3], int ord
     a->nfar++;
 }
 
+/* C2 smoothstep: 0 for t <= 0, 1 for t >= 1 */
+static inline double smooth01(double t)
+{
+    if (t <= 0.0) return 0.0;
+    if (t >= 1.0) return 1.0;
+    return t * t * t * (10.0 + t * (-15.0 + 6.0 * t));
+}
+
 static void eval_point(const double r[3], int64_t nnode, const double *restrict nodes,
                        const double *restrict facets, double theta, int order, int want_t,
                        double grho, const double *restrict ctl, double *restrict out,
                        int64_t *restrict stats)
 {
-    /* ctl: eps, body volume, body centre (3), body radius, surface tolerance [m].  A node is expanded when
+    /* ctl: eps, body volume, body centre (3), body radius, surface tolerance [m], blend width.  A node is expanded when
      * radius < theta * D and its truncation bound A (b/D)^(p+1) / (D - b) is below
      * eps * V / max(|r - c_body|, R_body)^2 (the field scale |g| / (G rho)). */
     const double ex = r[0] - ctl[2], ey = r[1] - ctl[3], ez = r[2] - ctl[4];
@@ -181,30 +193,50 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
     if (sc2 < ctl[5] * ctl[5]) sc2 = ctl[5] * ctl[5];
     const double eabs = ctl[0] * ctl[1] / sc2;
     acc_t a = {0};
-    int64_t stack[STACK];
+    struct { int64_t k; double wt; } stack[STACK];
     int sp = 0;
     const double th2 = theta * theta;
-    stack[sp++] = 0;
+    /* blend band: a node is fully expanded when mu1 = b / (theta D) <= 1 - delta and
+     * mu2 = bound / eabs <= (1 - delta)^(p+2), opened when either reaches 1, and in between
+     * both its expansion and its children are summed with weights s and 1 - s (s a C2
+     * smoothstep), so that the field stays smooth across acceptance changes. */
+    const double delta = ctl[7];
+    double band2 = 1.0;
+    for (int j = 0; j < order + 2; ++j) band2 *= 1.0 - delta;
+    band2 = 1.0 - band2;
+    stack[sp].k = 0; stack[sp].wt = 1.0; ++sp;
     (void)nnode;
     while (sp > 0) {
-        const int64_t k = stack[--sp];
+        --sp;
+        const int64_t k = stack[sp].k;
+        const double wt = stack[sp].wt;
         const double *N = nodes + NREC * k;
         const double dx = r[0] - N[0], dy = r[1] - N[1], dz = r[2] - N[2];
         const double D2 = dx * dx + dy * dy + dz * dz;
+        double s = 0.0;
         if (N[3] * N[3] < th2 * D2) {
             const double D = sqrt(D2), q = N[3] / D;
             double qp = q;
             for (int j = 0; j < order; ++j) qp *= q;
-            if (N[6] * qp <= eabs * (D - N[3])) { node_far(N, r, order, want_t, &a); continue; }
+            const double mu2 = N[6] * qp / (eabs * (D - N[3]));
+            if (mu2 < 1.0) {
+                if (delta > 0) {
+                    s = smooth01((1.0 - N[3] / (theta * D)) / delta) * smooth01((1.0 - mu2) / band2);
+                } else {
+                    s = 1.0;
+                }
+            }
         }
+        if (s > 0.0) node_far(N, r, order, want_t, wt * s, &a);
+        if (s >= 1.0) continue;
+        const double wc = wt * (1.0 - s);
         const int64_t c0 = (int64_t)N[4], c1 = (int64_t)N[5];
         if (c0 < 0) { /* leaf: facets [start, start + count) */
-            const int64_t s = -1 - c0;
-            for (int64_t f = s; f < s + c1; ++f) facet_exact(facets + FREC * f, r, want_t, ctl[6], &a);
+            const int64_t f0 = -1 - c0;
+            for (int64_t f = f0; f < f0 + c1; ++f) facet_exact(facets + FREC * f, r, want_t, ctl[6], wc, &a);
         } else {
-            /* push the farther child first so the nearer one is summed first */
-            stack[sp++] = c1;
-            stack[sp++] = c0;
+            stack[sp].k = c1; stack[sp].wt = wc; ++sp;
+            stack[sp].k = c0; stack[sp].wt = wc; ++sp;
         }
     }
     const double pn0 = a.pn[0], pn1 = a.pn[1], pn2 = a.pn[2];

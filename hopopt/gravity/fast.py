@@ -67,6 +67,8 @@ DEFAULT_ORDER = 3
 DEFAULT_LEAF_SIZE = 16
 #: Default surface tolerance [m]: closer than this to a facet counts as on the surface, not inside.
 DEFAULT_SURFACE_TOL = 1e-6
+#: Default width of the smooth acceptance band (0: hard switch, g then jumps slightly).
+DEFAULT_BLEND = 0.2
 #: Default node error bound, relative to the field scale V / max(|r - com|, R)^2 (see :class:`FastGravity`).
 DEFAULT_EPS = 3e-3
 
@@ -162,6 +164,14 @@ class FastGravity(GravityModel):
         ``A (b/D)^(order+1) / (D - b) <= eps * V / max(|r - com|, R)^2``
         (the truncation bound against the field scale |g| / (G rho)).
         ``inf`` leaves theta alone in charge.
+    blend : float, default :data:`DEFAULT_BLEND`
+        Width of the smooth acceptance band, 0 <= blend < 1: a node is fully
+        expanded when both tests pass with margin ``1 - blend`` (in distance),
+        opened when either fails, and in between the expansion and the
+        children are mixed with a C2 smoothstep weight. This keeps g smooth
+        (C2) along a trajectory, which adaptive integrators need: with a hard
+        switch (``blend=0``) every acceptance change is a small jump in g and
+        DOP853 at rtol 1e-10 took ~15x more steps.
     on_inside : {"exact", "raise"}
         Points inside the body: evaluate them with the exact polyhedral field
         (default) or raise ``ValueError``.
@@ -196,7 +206,7 @@ class FastGravity(GravityModel):
 
     def __init__(self, body, *, theta: float = DEFAULT_THETA, order: int = DEFAULT_ORDER,
                  leaf_size: int = DEFAULT_LEAF_SIZE, eps: float = DEFAULT_EPS, on_inside: str = "exact",
-                 surface_tol: float = DEFAULT_SURFACE_TOL, threads: int | None = None):
+                 surface_tol: float = DEFAULT_SURFACE_TOL, blend: float = DEFAULT_BLEND, threads: int | None = None):
         try:
             theta = float(theta)
         except (TypeError, ValueError):
@@ -215,6 +225,13 @@ class FastGravity(GravityModel):
             raise ValueError(f"surface_tol must be a number >= 0 [m], got {surface_tol!r}") from None
         if not (surface_tol >= 0 and np.isfinite(surface_tol)):
             raise ValueError(f"surface_tol must be finite and >= 0 [m], got {surface_tol!r}")
+        try:
+            blend = float(blend)
+        except (TypeError, ValueError):
+            raise ValueError(f"blend must be a number in [0, 1) (0: hard switch), got {blend!r}") from None
+        if not (0.0 <= blend < 1.0):
+            raise ValueError(f"blend must be in [0, 1) (width of the smooth acceptance band; 0: hard switch), "
+                             f"got {blend!r}")
         if order not in (0, 1, 2, 3):
             raise ValueError(f"order must be 0, 1, 2 or 3 (multipole order), got {order!r}")
         if not isinstance(leaf_size, (int, np.integer)) or leaf_size < 1:
@@ -230,6 +247,7 @@ class FastGravity(GravityModel):
         self.theta, self.order, self.leaf_size, self.on_inside = theta, int(order), int(leaf_size), on_inside
         self.eps = eps
         self.surface_tol = surface_tol
+        self.blend = blend
         self.density = float(body.density)
         self.grho = _config.G * self.density
         V = np.ascontiguousarray(body.mesh.vertices, dtype=np.float64)
@@ -250,7 +268,7 @@ class FastGravity(GravityModel):
                                     self.threads, self._nodes.ctypes.data)
         com = np.asarray(body.center_of_mass, dtype=np.float64)
         self._ctl = np.array([self.eps, float(body.volume), *com, float(np.sqrt(((V - com) ** 2).sum(1)).max()),
-                              self.surface_tol])
+                              self.surface_tol, self.blend])
         self._exact = None
         self.evaluations = 0
         self.fallbacks = 0
