@@ -231,3 +231,21 @@ def test_execute_hops_small_case(sphere):
             if not h.admissible:
                 assert h.reason, "a skipped move must say why"
                 assert res.moves[h.iteration - 1, h.rover] == 0
+
+
+def test_inadmissible_hops_are_skipped_with_reason(sphere):
+    """A 5 s transfer time needs launch speeds far above escape: every move is skipped and says why."""
+    if not hasattr(hopopt, "solve_hop"):
+        try:
+            from hopopt.hop import solve_hop  # noqa: F401
+        except ImportError:
+            pytest.skip("hopopt.solve_hop not available (lead's hop module missing); hop execution untested")
+    res = deploy(sphere, 4, comm_range=70.0, max_hop=15.0, min_degree=2, iterations=1, seed=1,
+                 execute_hops=True, hop_tof=5.0)
+    tried = res.hops[0]
+    assert len(tried) > 0
+    assert all(not h.admissible for h in tried)
+    assert all("escape speed" in h.reason or "solver failed" in h.reason for h in tried), [h.reason for h in tried]
+    np.testing.assert_array_equal(res.moves, 0.0)
+    np.testing.assert_array_equal(res.positions[1], res.positions[0])
+    assert "skipped" in res.message
