@@ -1,0 +1,1 @@
+"""Multi-hop path planning: seed paths (RRT, evolutionary) and their refinement (NLP, SCP)."""
