@@ -241,6 +241,21 @@ def test_inside_points_fall_back_to_exact(itokawa_4k):
     assert rel(ev.acceleration[:20], ex.acceleration[:20]).max() < 1e-2
 
 
+def test_inside_points_on_the_tree_when_asked(itokawa_4k):
+    fast = itokawa_4k.with_gravity("fast", on_inside="fast")
+    rng = np.random.default_rng(14)
+    p, f = itokawa_4k.sample_surface(300, seed=14)
+    pts = p - itokawa_4k.mesh.face_normals[f] * rng.uniform(0.5, 30.0, 300)[:, None]
+    pts = pts[itokawa_4k.contains(pts)]
+    ev = fast.evaluate(pts, True)
+    ex = itokawa_4k.gravity.evaluate(pts, True)
+    assert fast.gravity.fallbacks == 0
+    ea = rel(ev.acceleration, ex.acceleration)
+    assert np.median(ea) <= 1e-3 and ea.max() <= 1e-2
+    np.testing.assert_allclose(ev.laplacian, -4 * math.pi * fast.gravity.grho, rtol=1e-14)
+    assert np.mean(np.linalg.norm(ev.acceleration - ex.acceleration, axis=1) > 0) > 0.9  # not the exact field
+
+
 def test_inside_points_raise_when_asked(itokawa_1k):
     fast = itokawa_1k.with_gravity("fast", on_inside="raise")
     with pytest.raises(ValueError, match=r"inside the body .*row 1"):

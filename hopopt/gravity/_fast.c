@@ -254,9 +254,13 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
     } else {
         for (int j = 4; j < 13; ++j) out[j] = 0.0;
     }
-    /* Laplacian -G rho sum w: the sum is 0 outside (snap the expansions' small error), 2 pi on a facet
+    /* Laplacian -G rho sum w: the sum is 0 outside, 4 pi inside (snap the expansions' small error), 2 pi on a facet
      * (reported for every point within stol of the surface, whichever side) */
-    out[13] = a.on_surface ? -2.0 * HOPOPT_PI * grho : (fabs(a.w) < 1.0 ? 0.0 : -grho * a.w);
+    double wl = a.w;
+    if (a.on_surface) wl = 2.0 * HOPOPT_PI;
+    else if (fabs(wl) < 1.0) wl = 0.0;
+    else if (fabs(wl - 4.0 * HOPOPT_PI) < 1.0) wl = 4.0 * HOPOPT_PI;
+    out[13] = wl == 0.0 ? 0.0 : -grho * wl;
     out[14] = a.on_surface ? 2.0 * HOPOPT_PI : a.w;
     stats[0] += a.nnear;
     stats[1] += a.nfar;

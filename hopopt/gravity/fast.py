@@ -34,8 +34,10 @@ Validity and bad input
 The traversal also returns the solid-angle sum (0 outside, 4 pi inside,
 2 pi on a facet), which classifies each point at no extra cost. Points inside
 the body (sum > 3 pi) are evaluated with the exact polyhedral field by default
-(``on_inside="exact"``; counted in :attr:`FastGravity.fallbacks` and logged), or
-raise ``ValueError`` with ``on_inside="raise"``. Points on the surface and
+(``on_inside="exact"``; counted in :attr:`FastGravity.fallbacks` and logged),
+raise ``ValueError`` with ``on_inside="raise"``, or stay on the tree with
+``on_inside="fast"`` (same accuracy as outside; worth it for shooting solvers
+whose Newton iterates pass through terrain, see the benchmark). Points on the surface and
 anywhere outside, however far, are valid: far away the root expansion is used
 and its error is that of the truncated multipole (see the benchmark).
 Non-finite or wrongly shaped input raises ``ValueError``.
@@ -172,9 +174,11 @@ class FastGravity(GravityModel):
         (C2) along a trajectory, which adaptive integrators need: with a hard
         switch (``blend=0``) every acceptance change is a small jump in g and
         DOP853 at rtol 1e-10 took ~15x more steps.
-    on_inside : {"exact", "raise"}
+    on_inside : {"exact", "fast", "raise"}
         Points inside the body: evaluate them with the exact polyhedral field
-        (default) or raise ``ValueError``.
+        (default), with the tree like exterior points (``"fast"``: the
+        identities above hold inside too, and the measured error there is the
+        same, ~1e-4), or raise ``ValueError``.
     surface_tol : float [m], default :data:`DEFAULT_SURFACE_TOL`
         Points within this distance of a facet (either side) count as on the
         surface: evaluated by the tree, never "inside", Laplacian -2 pi G rho.
@@ -236,8 +240,9 @@ class FastGravity(GravityModel):
             raise ValueError(f"order must be 0, 1, 2 or 3 (multipole order), got {order!r}")
         if not isinstance(leaf_size, (int, np.integer)) or leaf_size < 1:
             raise ValueError(f"leaf_size must be a positive integer (facets per leaf), got {leaf_size!r}")
-        if on_inside not in ("exact", "raise"):
-            raise ValueError(f"on_inside={on_inside!r}: use 'exact' (fall back to the exact field) or 'raise'")
+        if on_inside not in ("exact", "raise", "fast"):
+            raise ValueError(f"on_inside={on_inside!r}: use 'exact' (fall back to the exact field), 'fast' "
+                             "(the tree, as outside) or 'raise'")
         self._lib = _load()
         if self._lib is None:
             raise RuntimeError("the fast gravity field needs a C compiler (none found, or HOPOPT_NO_COMPILE set); "
@@ -325,7 +330,7 @@ class FastGravity(GravityModel):
         self.evaluations += n
         U, g, lap = out[:, 0], out[:, 1:4], out[:, 13]
         T = out[:, 4:13].reshape(n, 3, 3) if tensor else None
-        if n_inside:
+        if n_inside and self.on_inside != "fast":
             idx = np.flatnonzero(out[:, 14] > 3.0 * math.pi)
             if self.on_inside == "raise":
                 raise ValueError(
