@@ -158,6 +158,21 @@ def main(argv=None) -> int:
         f"hop<={args.max_hop:g} m, D={args.min_degree}, r_s={res.params['sensing_range']:g} m, seed={args.seed}\n\n"
         f"{res.message}\n\n{table}\n")
     print(table)
+    if res.hops is not None:
+        tried = [h for it_h in res.hops for h in it_h]
+        flown = [h for h in tried if h.admissible]
+        summary = (f"hops: {len(flown)} flown, {len(tried) - len(flown)} skipped, "
+                   f"{sum(len(h.attempts) > 1 for h in flown)} needed a second transfer time; ")
+        if flown:
+            summary += (f"total Delta-v {sum(h.delta_v for h in flown):.4f} m/s, largest launch speed "
+                        f"{max(h.delta_v for h in flown):.4f} m/s, largest launch / landing angle "
+                        f"{np.degrees(max(h.hop.launch_angle for h in flown)):.1f} / "
+                        f"{np.degrees(max(h.hop.landing_angle for h in flown)):.1f} deg, "
+                        f"tof {min(h.tof for h in flown):.0f}-{max(h.tof for h in flown):.0f} s, "
+                        f"largest miss {max(h.hop.miss for h in flown):.2e} m")
+        print(summary)
+        with open(out / "fig8_table.md", "a") as fh:
+            fh.write(f"\n{summary}\n")
 
     # ------------------------------------------------------------ panels
     mesh = display_mesh(body, real, args.fast)

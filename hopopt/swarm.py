@@ -65,7 +65,8 @@ Hops (``execute_hops=True``)
     :func:`hopopt.solve_hop` (launch from rest). A hop is admissible when the
     solver succeeded, the launch speed is below the local escape speed and the
     launch and landing directions lie within 45 deg (``cone_deg``) of the
-    surface normal. Otherwise the next transfer time is tried; when none works
+    surface normal, and (when the solver reports it) the arc stays above the
+    mesh (clearance > 0). Otherwise the next transfer time is tried; when none works
     the rover does not move and the reason is recorded. The Delta-v of a hop is
     its launch speed ``|v0|`` (the rover starts from rest; the paper's cost);
     the landing speed ``|vf|`` is recorded too.
@@ -173,8 +174,8 @@ class SwarmResult:
         First iteration (0 = initial layout) at which every rover had
         ``min_degree`` links, ``None`` if never.
     success : bool
-        Every rover has ``min_degree`` links at the end (and, with hops, no
-        solver error other than inadmissible hops).
+        Every rover has ``min_degree`` links at the end. Skipped hops do not
+        make it False; they are counted in ``message`` and explained in ``hops``.
     message : str
     n_iterations : int
     wall_time : float [s]
