@@ -16,9 +16,9 @@ D = 2
 
 
 @pytest.fixture(scope="module")
-def fig8(itokawa_4k):
-    """The Figure 8 scenario: 15 rovers, r_c = 100 m, hop <= 30 m, D = 2, 15 iterations."""
-    return deploy(itokawa_4k, 15, comm_range=100.0, max_hop=MAX_HOP, min_degree=D, iterations=15, seed=3)
+def fig8(itokawa_full):
+    """The Figure 8 scenario on the full Gaskell model: 15 rovers, r_c = 100 m, hop <= 30 m, D = 2, 15 iterations."""
+    return deploy(itokawa_full, 15, comm_range=100.0, max_hop=MAX_HOP, min_degree=D, iterations=15, seed=3)
 
 
 @pytest.fixture(scope="module")
@@ -34,12 +34,12 @@ def test_fig8_moves_within_hop_range(fig8):
     assert fig8.moves.max() > 0.9 * MAX_HOP, "no rover ever made a near-full hop: the force step is not working"
 
 
-def test_fig8_positions_on_surface(fig8, itokawa_4k):
+def test_fig8_positions_on_surface(fig8, itokawa_full):
     pts = fig8.positions.reshape(-1, 3)
-    _, dist, _ = itokawa_4k.closest_point(pts)
+    _, dist, _ = itokawa_full.closest_point(pts)
     assert dist.max() < 0.5, f"a rover is {dist.max():.3f} m off the surface"
     # the surface point is not inside the body or in space: signed height ~ 0 either way
-    assert np.abs(itokawa_4k.signed_height(pts)).max() < 0.5
+    assert np.abs(itokawa_full.signed_height(pts)).max() < 0.5
 
 
 def test_fig8_degree_kept(fig8):
@@ -71,14 +71,14 @@ def test_fig8_coverage_grows(fig8):
     assert c1 <= fig8.body_area
 
 
-def test_coverage_matches_monte_carlo(fig8, itokawa_4k):
+def test_coverage_matches_monte_carlo(fig8, itokawa_full):
     """Coverage from the subdivided facets agrees with an independent area-weighted point sample."""
     r_s = fig8.params["sensing_range"]
-    pts, _ = itokawa_4k.sample_surface(200_000, seed=11)
+    pts, _ = itokawa_full.sample_surface(200_000, seed=11)
     for t in (0, 15):
         p = fig8.positions[t]
         d = np.min(np.linalg.norm(pts[:, None, :] - p[None], axis=2), axis=1)
-        mc = float((d <= r_s).mean()) * itokawa_4k.mesh.area
+        mc = float((d <= r_s).mean()) * itokawa_full.mesh.area
         assert fig8.coverage[t] == pytest.approx(mc, rel=0.02), (t, fig8.coverage[t], mc)
 
 
