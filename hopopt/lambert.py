@@ -10,8 +10,8 @@ Differences from the reference implementations, all for accuracy near degenerate
 
 * ``lambda = sqrt(r1 r2) / s * |i_r1 + i_r2| / 2`` and ``sigma = sqrt(r1 r2) |i_r1 - i_r2| / c`` replace
   ``sqrt(1 - c/s)`` and ``sqrt(1 - rho^2)``, which lose half the digits near 180 deg and 0 deg.
-* When ``r1 x r2`` is small (sin(angle) < 1e-4) it is recomputed with error-free products, so the
-  transfer plane (and hence the arrival point) stays accurate to rounding down to ``COLLINEAR_SIN``.
+* The transfer plane is always the plane through r1 (the arc's start), so the rounding of
+  ``r1 x r2`` near 0/180 deg only tilts it about r1: the arrival point stays exact to ~eps |r2|.
 * Below ``COLLINEAR_SIN`` (positions (anti)parallel) the plane is taken from a reference direction
   ``normal`` (default +z); see :func:`lambert`.
 
@@ -34,14 +34,11 @@ log = logging.getLogger(__name__)
 #: from the reference direction ``normal``; the arrival point then lies off that plane by at most
 #: ``COLLINEAR_SIN * |r2|`` (3e-8 m for |r2| = 300 m).
 COLLINEAR_SIN = 1e-10
-#: Below this sin(transfer angle) the cross product r1 x r2 is recomputed with error-free products.
-_ACCURATE_CROSS_SIN = 1e-4
 #: A reference direction closer than this (sin of the angle) to r1 cannot define a plane through r1.
 _NORMAL_PARALLEL_SIN = 1e-8
 
 _PI = math.pi
 _LN2 = math.log(2.0)
-_SPLIT = 134217729.0  # 2^27 + 1, Veltkamp splitting constant
 
 
 class LambertError(ValueError):
@@ -82,33 +79,6 @@ def _positive(value, name: str, unit: str) -> float:
     if not (math.isfinite(v) and v > 0.0):
         raise LambertError(f"{name} must be finite and > 0 [{unit}], got {value!r}")
     return v
-
-
-# --------------------------------------------------------------------------------------------------
-# accurate cross product (used only for nearly (anti)parallel vectors)
-
-
-def _two_prod(a: float, b: float) -> tuple[float, float]:
-    """Dekker's error-free product: a * b == p + e exactly."""
-    p = a * b
-    t = _SPLIT * a
-    ah = t - (t - a)
-    al = a - ah
-    t = _SPLIT * b
-    bh = t - (t - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-def _dot_diff(a: float, b: float, c: float, d: float) -> float:
-    """a*b - c*d correctly rounded."""
-    p1, e1 = _two_prod(a, b)
-    p2, e2 = _two_prod(c, d)
-    return math.fsum((p1, -p2, e1, -e2))
-
-
-def _cross_accurate(ax, ay, az, bx, by, bz):
-    return (_dot_diff(ay, bz, az, by), _dot_diff(az, bx, ax, bz), _dot_diff(ax, by, ay, bx))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -284,14 +254,12 @@ def _solve(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
     s = 0.5 * (r1n + r2n + c)
     rr = r1n * r2n
 
-    # transfer-plane normal h = r1 x r2 (error-free when nearly (anti)parallel)
+    # transfer-plane normal h = r1 x r2. Near 0/180 deg its rounding error (~eps |r1| |r2|) tilts the plane
+    # about r1 by ~eps / sin(angle), which moves the arrival point by only ~eps |r2|.
     hx = y1 * z2 - z1 * y2
     hy = z1 * x2 - x1 * z2
     hz = x1 * y2 - y1 * x2
     hn = sqrt(hx * hx + hy * hy + hz * hz)
-    if hn < _ACCURATE_CROSS_SIN * rr:
-        hx, hy, hz = _cross_accurate(x1, y1, z1, x2, y2, z2)
-        hn = sqrt(hx * hx + hy * hy + hz * hz)
     # half-angle functions from sin and cos without cancellation: |u1 + u2| = 2 cos(theta/2), |u1 - u2| = 2 sin(theta/2)
     sin_t = hn / rr
     cos_t = (x1 * x2 + y1 * y2 + z1 * z2) / rr

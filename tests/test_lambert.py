@@ -176,6 +176,35 @@ def test_multi_revolution_round_trip():
     assert np.linalg.norm(a - b) > 1e-3  # two distinct solutions
 
 
+def test_multi_revolution_near_parabolic_x():
+    """Very long tof with revs >= 1 drives x to within 0.01 of 1 (Battin branch with the revolution term)."""
+    izzo2015 = pytest.importorskip("lamberthub").izzo2015
+    r1, r2 = np.array([200.0, 0.0, 0.0]), np.array([-50.0, 150.0, 30.0])
+    for revs, tof_days in ((1, 60.0), (1, 400.0), (2, 400.0)):
+        tof = tof_days * 86400.0
+        for low in (True, False):
+            v1, v2 = lambert(r1, r2, tof, GM, revs=revs, low_path=low)
+            b1, b2 = izzo2015(GM, r1, r2, tof, revs, True, low, 35, 1e-14, 1e-14)
+            assert np.linalg.norm(v1 - b1) <= 1e-9 * np.linalg.norm(b1)
+            assert np.linalg.norm(v2 - b2) <= 1e-9 * np.linalg.norm(b2)
+
+
+@pytest.mark.parametrize("lam", [-0.9, -0.3, 0.0, 0.4, 0.95])
+@pytest.mark.parametrize("revs", [0, 1])
+def test_time_of_flight_branches_continuous(lam, revs):
+    """T(x): Battin (|x-1| < 0.01), Lagrange (< 0.2) and Lancaster agree at the switch points."""
+    from hopopt.lambert import _tof
+
+    for x_switch in (0.8, 0.99, 1.01, 1.2):
+        if revs and x_switch > 1.0:
+            continue
+        lo, hi = _tof(np.nextafter(x_switch, -np.inf), lam, revs), _tof(np.nextafter(x_switch, np.inf), lam, revs)
+        assert abs(lo - hi) <= 1e-12 * abs(lo), (x_switch, lo, hi)
+    # and T(x) against its integral definition at a few x (elliptic, M = 0): Lancaster's x=0 value
+    if revs == 0:
+        assert abs(_tof(0.0, lam, 0) - (math.acos(lam) + lam * math.sqrt(1.0 - lam * lam))) < 1e-14
+
+
 # ----------------------------------------------------------------------------------------------------------
 # round trips
 
@@ -235,6 +264,32 @@ def test_near_180_with_normal_round_trip(offset, normal):
         assert h @ unit(normal) > 1.0 - 1e-9  # plane normal to the hint, prograde about it
     else:
         assert abs(h @ unit(np.cross(r1, r2))) > 1.0 - 1e-9  # the geometric plane wins once it is defined
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_near_180_generic_direction_accuracy(seed):
+    """Generic (non axis-aligned) near-antipodal geometries: exact arrival and the 180 deg speeds.
+
+    Catches lambda = sqrt(1 - c/s) (error ~sqrt(eps) near 180 deg); the rounding of r1 x r2 tilts the
+    plane about r1 only, so the arrival stays exact.
+    """
+    rng = np.random.default_rng(seed)
+    u = unit(rng.normal(size=3))
+    w = unit(rng.normal(size=3))
+    tof = 3600.0
+    # reference: exactly antipodal along x, where lambda = 0 exactly
+    e1, _ = lambert([200.0, 0.0, 0.0], [-150.0, 0.0, 0.0], tof, GM, normal=[0.0, 0.0, 1.0])
+    vr_ref, vt_ref = e1[0], e1[1]
+    for delta in (0.0, 1e-14, 1e-12, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6):
+        r1 = 200.0 * u
+        r2 = -150.0 * rotated_towards(u, w, delta)
+        v1, v2 = lambert(r1, r2, tof, GM, normal=np.cross(u, w))
+        vr = v1 @ u
+        vt = np.linalg.norm(v1 - vr * u)
+        assert abs(vr - vr_ref) <= 2.0 * delta * abs(vt_ref) + 1e-13 * np.linalg.norm(e1), delta
+        assert abs(vt - vt_ref) <= 2.0 * delta * abs(vt_ref) + 1e-13 * np.linalg.norm(e1), delta
+        if delta >= 1e-10:
+            assert np.linalg.norm(propagate(r1, v1, tof)[0] - r2) < 1e-6, delta
 
 
 def test_near_180_without_hint_default_plane():
