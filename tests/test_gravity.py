@@ -146,8 +146,13 @@ def test_cube_matches_prism_formula_at_generic_points(cube):
 
 @pytest.mark.parametrize("where", ["face", "edge", "vertex"])
 def test_cube_surface_points_are_finite_and_continuous(cube, where):
-    """On a face, edge or vertex: finite U, g equal to the limit from 1e-9 m outside."""
+    """On a face, edge or vertex: finite U, g equal to the limit from 1e-9 m outside.
+
+    The Laplacian there is -4 pi G rho times the fraction of a small sphere inside the cube
+    (1/2 on a face, 1/4 on an edge, 1/8 at a vertex): the facets through the point count zero.
+    """
     b = 5.0
+    fraction = {"face": 0.5, "edge": 0.25, "vertex": 0.125}[where]
     pts = {"face": [[b, 1.3, -2.2], [0.4, -b, 3.9]],
            "edge": [[b, b, 0.7], [-b, 2.1, -b]],
            "vertex": [[b, b, b], [-b, b, -b]]}[where]
@@ -160,18 +165,24 @@ def test_cube_surface_points_are_finite_and_continuous(cube, where):
             off = model.evaluate((p + 1e-9 * out)[None], False)
             assert np.all(np.isfinite(on.potential)) and np.all(np.isfinite(on.acceleration))
             assert np.all(np.isfinite(on.gradient)) and np.all(np.isfinite(on.laplacian))
+            lap = -FOUR_PI * _config.G * 2000.0
+            assert abs(on.laplacian[0] - fraction * lap) <= 1e-12 * abs(lap)
+            assert abs(np.trace(on.gradient[0]) - fraction * lap) <= 1e-12 * abs(lap)
             # U to first order (U_off - g.n 1e-9), g directly: g is continuous, its jump is O(d log d)
             U_lim = off.potential[0] - off.acceleration[0] @ out * 1e-9
             assert abs(on.potential[0] - U_lim) <= 1e-14 * U_lim
             assert np.linalg.norm(on.acceleration - off.acceleration) <= 1e-8 * np.linalg.norm(off.acceleration)
     # the symbolic form too (values; its derivatives are singular exactly at a vertex)
     f = symbolic.gravity_function(cube, "symbolic")
+    tf = symbolic.tensor_function(cube, "symbolic")
     for p in np.array(pts):
         U, g = f(p)
-        ev = cube.evaluate(p)
+        ev = cube.evaluate(p, tensor=True)
         assert abs(float(U) - ev.potential[0]) <= 1e-13 * ev.potential[0]
         np.testing.assert_allclose(np.array(g).ravel(), ev.acceleration[0], rtol=0,
                                    atol=1e-13 * np.linalg.norm(ev.acceleration[0]))
+        T = np.array(tf(p)[2])
+        np.testing.assert_allclose(T, ev.gradient[0], rtol=0, atol=1e-12 * np.abs(ev.gradient[0]).max())
 
 
 # ---------------------------------------------------------------------- Laplacian
@@ -299,6 +310,20 @@ def test_edge_projected_points_vs_mpmath(itokawa_1k):
     U = body.potential(pts[sel])
     for p, u in zip(pts[sel], U, strict=True):
         assert abs(u / _mp_potential(model.data, model.grho, p) - 1) <= 1e-13
+
+
+@pytest.mark.data
+def test_long_double_range_vs_mpmath(itokawa_1k):
+    """Between 20 and 1000 radii the direct sum runs in long double: U within 3e-12 of a 40-digit sum.
+
+    Measured: 2e-14 at 150 R, 6e-13 at 500 R; the float64 sum (NumPy backend) is off by 2e-11 and
+    1.6e-9 at the same kinds of points, as its cancellation error grows ~ (d/R)^2.
+    """
+    body = itokawa_1k
+    model = body.gravity
+    for k, d in zip((150.0, 500.0), _directions(2, 12), strict=True):
+        p = d * k * body.radius
+        assert abs(body.potential(p) / _mp_potential(model.data, model.grho, p) - 1) <= 3e-12
 
 
 # ---------------------------------------------------------------------- tensor
