@@ -209,6 +209,13 @@ class SwarmResult:
         return self.degree.min(axis=1)
 
     @property
+    def hop_results(self) -> list:
+        """The flown hops (HopResult), in the order they were made (empty without hops)."""
+        if self.hops is None:
+            return []
+        return [h.hop for it in self.hops for h in it if h.admissible]
+
+    @property
     def total_delta_v(self) -> float:
         """Sum of the launch speeds of all flown hops [m/s] (0 without hops)."""
         return float(self.delta_v.sum()) if self.delta_v is not None else 0.0

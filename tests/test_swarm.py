@@ -216,6 +216,8 @@ def test_execute_hops_small_case(sphere):
     assert n_moves > 0, "no rover moved"
     flown = [h for it in res.hops for h in it if h.admissible]
     assert len(flown) == n_moves
+    assert res.hop_results == [h.hop for h in flown]
+    assert res.total_delta_v == pytest.approx(sum(h.delta_v for h in flown))
     for h in flown:
         hop = h.hop
         assert hop.success
