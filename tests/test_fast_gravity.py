@@ -198,6 +198,19 @@ def test_interface_and_options(itokawa_1k):
     assert np.all(ev.potential > 0)
 
 
+def test_copy_and_pickle(fast_4k):
+    import copy
+    import pickle
+
+    m = fast_4k.gravity
+    r = np.array([[350.0, 40.0, 20.0]])
+    want = m.evaluate(r, True)
+    for other in (copy.deepcopy(m), pickle.loads(pickle.dumps(m))):
+        assert other._p_nodes != m._p_nodes  # its own arrays, not the original's addresses
+        got = other.evaluate(r, True)
+        assert np.array_equal(got.acceleration, want.acceleration) and np.array_equal(got.gradient, want.gradient)
+
+
 def test_casadi_callback_wraps_fast(fast_4k):
     pytest.importorskip("casadi")
     import casadi as ca

@@ -9,12 +9,15 @@
  * Exact per facet (W&S edge/facet terms, u_e outward in-plane edge normals):
  *   Phi_f = sum_e (u_e . r_e) L_e - h_f w_f,  grad Phi_f = -sum_e u_e L_e + n_f w_f.
  * A node of the facet tree is replaced by its Cartesian multipole expansion
- * (order 0..3) when radius < theta * |r - centre|.
+ * (order 0..3) when radius < theta * |r - centre| and its truncation bound is
+ * small against the field scale; across a band of width `blend` the expansion
+ * and the children are mixed smoothly (see eval_point).
  *
  * Facet record (FREC doubles): v1 v2 v3 (9), n (3), u12 u23 u31 (9), l12 l23 l31 (3), d (1).
  * Node record (NREC doubles): centre (3), radius, first child or -1-start, second child or count,
- *   facet area, spare; then for each charge q in (d, nx, ny, nz): M0, M1 (3), M2 (6: xx xy xz yy yz zz),
- *   M3 (10: xxx xxy xxz xyy xyz xzz yyy yyz yzz zzz) = 20 per charge.
+ *   facet area, spare; then the moments M0, M1 (3), M2 (6: xx xy xz yy yz zz), M3 (10: xxx xxy xxz
+ *   xyy xyz xzz yyy yyz yzz zzz) of the charges q = (d, nx, ny, nz), interleaved (moment j of charge q
+ *   at 4 j + q); M2 and M3 are stored traceless.
  * Output per point (NOUT): U, g (3), T (9, row-major), Laplacian, solid-angle sum.
  */
 
@@ -35,10 +38,9 @@
 
 int hopopt_fast_abi_version(void) { return 2; }
 
-/* Accumulators: phi[0] = sum d-or-h weighted Phi (see below), phi[1..3] = sum n Phi,
- * gp[3][3]: gp[i][j] = sum n_i dPhi/dr_j, w = solid angle. For the near field the
- * potential accumulator holds sum h_f Phi_f directly (no cancellation); for the far
- * field it holds sum d_f Phi_f and phin_far the far sum of n Phi, combined at the end. */
+/* Accumulators (all weighted by the blend weights). For the exact facets the potential
+ * is summed as h_f Phi_f directly (no cancellation); for the expansions as d Phi and
+ * r . (n Phi), combined at the end. */
 typedef struct {
     double uh;       /* near: sum h_f Phi_f */
     double ud;       /* far: sum d Phi (d charges) */

@@ -20,14 +20,34 @@ Werner & Scheeres field term by term.
 
 The facets are put in a kd-tree (median split of centroids along the longest
 axis, leaves of ``leaf_size`` facets). Each node stores its centre, the radius
-of a sphere holding all its facets, and the Cartesian multipole moments (order
-0..3: monopole to octupole, integrated exactly over each triangle) of the four
-charges about the centre. The compiled traversal (``_fast.c``) replaces a node
-by its expansion when ``radius < theta * distance`` and otherwise descends; at
-the leaves every facet is summed exactly. The near field, where the surface
-relief matters and g is not smooth, is therefore always exact; the expansion
-error of the far nodes falls like ``theta^(order+1)``. ``theta -> 0`` gives
-the exact field (to round-off).
+of a sphere holding all its facets, its facet area, and the Cartesian
+multipole moments (order 0..3: monopole to octupole, integrated exactly over
+each triangle, stored traceless) of the four charges about the centre. The
+compiled traversal (``_fast.c``) replaces a node by its expansion when
+
+* ``radius < theta * distance`` (the usual opening angle), and
+* the truncation bound ``A (b/D)^(order+1) / (D - b)`` is below
+  ``eps * V / max(|r - com|, R)^2``. The normal charges of a large node nearly
+  cancel (a closed surface carries none), so far from the body the opening
+  angle alone lets the error grow to ~2 % at 2 radii; this test keeps it at
+  the 1e-4 level everywhere.
+
+Otherwise it descends; at the leaves every facet is summed exactly, so the
+near field, where the surface relief matters and g is not smooth, is exact.
+Across a band of relative width ``blend`` around the acceptance limit the
+expansion and the children are mixed with a C2 smoothstep weight, so g stays
+smooth along trajectories (a hard switch made DOP853 take ~15x more steps).
+``theta = 0`` gives the exact field (to round-off, 1e-14).
+
+Accuracy and speed (defaults, full Gaskell Itokawa model, 49,152 facets; see
+``benchmarks/gravity_fast.py``): on 2,000 area-weighted points 0-100 m above
+the surface the relative acceleration error is 6e-5 median and 2e-4 max
+(potential 8e-5 max, tensor 2e-4 median); 1.3-30 radii away below 2e-4. One
+point costs ~20 us of CPU against ~1.5 ms for the exact sum (U + g, and with
+the tensor alike). The tensor is the symmetrised gradient of the normal-charge
+expansions: it matches finite differences of the fast g to ~1e-4, and the
+gradient of the fast U matches the fast g to ~1e-4 (both are expansions of
+the same exact identities, not derivatives of each other).
 
 Validity and bad input
 ----------------------
@@ -36,11 +56,13 @@ The traversal also returns the solid-angle sum (0 outside, 4 pi inside,
 the body (sum > 3 pi) are evaluated with the exact polyhedral field by default
 (``on_inside="exact"``; counted in :attr:`FastGravity.fallbacks` and logged),
 raise ``ValueError`` with ``on_inside="raise"``, or stay on the tree with
-``on_inside="fast"`` (same accuracy as outside; worth it for shooting solvers
-whose Newton iterates pass through terrain, see the benchmark). Points on the surface and
-anywhere outside, however far, are valid: far away the root expansion is used
-and its error is that of the truncated multipole (see the benchmark).
-Non-finite or wrongly shaped input raises ``ValueError``.
+``on_inside="fast"`` (the identities hold inside too and the measured error is
+the same; worth it for shooting solvers whose Newton iterates pass through
+terrain: ``solve_hop`` evaluated ~19 % of its points inside the body and ran
+3x faster with it). Points within ``surface_tol`` of a facet count as on the
+surface (never inside), so round-off on launch and landing points does not
+trigger the fallback. Everywhere outside, however far, is valid. Non-finite or
+wrongly shaped input raises ``ValueError``.
 """
 
 from __future__ import annotations
@@ -278,12 +300,29 @@ class FastGravity(GravityModel):
         self.evaluations = 0
         self.fallbacks = 0
         self._stats = np.zeros(2, dtype=np.int64)
-        self._call = self._lib.hopopt_fast_eval
-        self._p_nodes, self._p_facets = self._nodes.ctypes.data, self._facets.ctypes.data
-        self._p_ctl, self._p_stats = self._ctl.ctypes.data, self._stats.ctypes.data
+        self._bind()
         self.build_time = time.perf_counter() - t0
         log.debug("fast gravity: %d facets, %d nodes, depth %d, built in %.3f s",
                   len(F), self.n_nodes, self.depth, self.build_time)
+
+    def _bind(self) -> None:
+        # raw addresses of the arrays the kernel reads (saves ~1 us per call); refreshed on copy/unpickle
+        self._call = self._lib.hopopt_fast_eval
+        self._p_nodes, self._p_facets = self._nodes.ctypes.data, self._facets.ctypes.data
+        self._p_ctl, self._p_stats = self._ctl.ctypes.data, self._stats.ctypes.data
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for k in ("_lib", "_call", "_p_nodes", "_p_facets", "_p_ctl", "_p_stats"):
+            state.pop(k, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._lib = _load()
+        if self._lib is None:  # pragma: no cover
+            raise RuntimeError("the fast gravity field needs a C compiler to be rebuilt after unpickling")
+        self._bind()
 
     @property
     def exact(self):
