@@ -1,0 +1,602 @@
+r"""Iterative Closest Point scan matching (the paper's Eqs. 7-8) and its plane-based variants.
+
+``icp(source, target)`` finds the rigid transform ``(R, t)`` that maps the
+source cloud onto the target, ``target ~ source @ R.T + t`` (Eq. 8:
+``min (1/n) sum ||m_i - R d_i - t||^2`` with the target as the model set M and
+the source as the data set D).
+
+Three objectives are offered:
+
+``"point_to_point"``
+    The paper's method: nearest-neighbour correspondences and the closed-form
+    weighted Kabsch/SVD step (Arun et al. 1987, Umeyama's reflection fix).
+``"point_to_plane"``
+    Chen & Medioni (1992): the distance of each transformed source point to the
+    tangent plane of its target neighbour, minimised by Gauss-Newton on the
+    linearised rotation.
+``"gicp"``
+    Plane-to-plane generalized ICP (Segal, Haehnel & Thrun 2009): each point
+    carries the covariance ``eps n n^T + (I - n n^T)`` of its local plane and the
+    residual ``q - (R p + t)`` is weighted by ``(C_q + R C_p R^T)^{-1}``.
+
+Every objective uses a correspondence gate that starts at
+``max_correspondence_distance`` and shrinks geometrically to ``final_gate``
+(about one voxel), a robust kernel (Cauchy by default) whose scale follows the
+gate, and iteratively reweighted least squares. GICP is the default: on the
+simulated LiDAR scans of ``benchmarks/icp.py`` it was the most accurate per pair
+and drifted least over a hop (see that script and ``track.py``).
+
+Only NumPy and SciPy are used (``scipy.spatial.cKDTree``, ``workers=-1``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .._validate import as_points, positive
+
+log = logging.getLogger(__name__)
+
+METHODS = ("point_to_point", "point_to_plane", "gicp")
+KERNELS = ("none", "cauchy", "tukey", "huber")
+
+#: Default objective of :func:`icp` (chosen by measurement, see the module docstring).
+DEFAULT_METHOD = "gicp"
+#: Segal et al.'s plane covariance ratio (normal / tangential variance).
+GICP_EPSILON = 1e-3
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[v]_x`` of (n, 3) vectors, (n, 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def so3_exp(w) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``w`` (3,) [rad] (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    th = float(np.linalg.norm(w))
+    K = skew(w)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def so3_log(R) -> np.ndarray:
+    """Rotation vector (3,) [rad] of the rotation matrix ``R``."""
+    R = np.asarray(R, dtype=float)
+    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
+    th = float(np.arccos(c))
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-6:
+        return 0.5 * v
+    if np.pi - th < 1e-6:  # near pi: axis from the symmetric part
+        B = (R + np.eye(3)) / 2
+        ax = np.sqrt(np.clip(np.diag(B), 0, None))
+        k = int(np.argmax(ax))
+        ax = B[k] / ax[k]
+        return th * ax / np.linalg.norm(ax)
+    return th / (2 * np.sin(th)) * v
+
+
+def rotation_angle(R) -> float:
+    """Angle [rad] of the rotation ``R``."""
+    return float(np.arccos(np.clip((np.trace(np.asarray(R)) - 1) / 2, -1.0, 1.0)))
+
+
+def to_transform(R, t) -> np.ndarray:
+    """4x4 homogeneous transform of ``R`` (3, 3) and ``t`` (3,)."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def voxel_downsample(points, voxel_size: float) -> np.ndarray:
+    """Centroid of the points in each occupied voxel of edge ``voxel_size`` [m].
+
+    Parameters
+    ----------
+    points : (n, 3) float [m]
+    voxel_size : float [m]
+
+    Returns
+    -------
+    (m, 3) float [m], ``m <= n``, in the order of the voxel keys (deterministic).
+    """
+    p, _ = as_points(points, "points")
+    v = positive(voxel_size, "voxel_size", "m")
+    if len(p) == 0:
+        return p
+    k = np.floor(p / v).astype(np.int64)
+    k -= k.min(axis=0)
+    ext = k.max(axis=0) + 1
+    if float(ext[0]) * float(ext[1]) * float(ext[2]) < 2**62:
+        key = (k[:, 0] * ext[1] + k[:, 1]) * ext[2] + k[:, 2]
+        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    else:  # pragma: no cover - absurd extent / voxel ratio
+        _, inv, cnt = np.unique(k, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    out = np.empty((len(cnt), 3))
+    for j in range(3):
+        out[:, j] = np.bincount(inv, weights=p[:, j], minlength=len(cnt)) / cnt
+    return out
+
+
+def estimate_normals(points, radius: float, *, max_neighbors: int = 30, tree: cKDTree | None = None,
+                     min_neighbors: int = 5, min_planarity: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals by PCA of the neighbours within ``radius`` (at most ``max_neighbors``).
+
+    Parameters
+    ----------
+    points : (n, 3) float [m]
+    radius : float [m]
+        Neighbourhood radius, about three voxels.
+    max_neighbors : int
+        Nearest neighbours considered (the PCA uses those within ``radius``).
+    tree : cKDTree, optional
+        A tree already built on ``points``.
+    min_neighbors : int
+        Points with fewer neighbours get ``valid=False`` (normal set to +z).
+    min_planarity : float
+        Minimum ratio of the middle to the largest eigenvalue; below it the neighbourhood is
+        a line (one scan ring) and the normal is marked invalid.
+
+    Returns
+    -------
+    normals : (n, 3) float
+        Unit eigenvector of the smallest eigenvalue of the local covariance (sign arbitrary).
+    valid : (n,) bool
+    """
+    p, _ = as_points(points, "points")
+    n = len(p)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    tree = cKDTree(p) if tree is None else tree
+    k = int(min(max_neighbors, n))
+    d, idx = tree.query(p, k=k, distance_upper_bound=radius, workers=-1)
+    if k == 1:
+        d, idx = d[:, None], idx[:, None]
+    m = np.isfinite(d)
+    cnt = m.sum(axis=1)
+    pp = np.vstack([p, np.zeros((1, 3))])[idx]  # (n, k, 3); missing neighbours -> zero row, masked out
+    w = m.astype(float)
+    mean = np.einsum("nk,nkj->nj", w, pp) / np.maximum(cnt, 1)[:, None]
+    dev = (pp - mean[:, None, :]) * w[..., None]
+    C = np.einsum("nki,nkj->nij", dev, dev) / np.maximum(cnt, 1)[:, None, None]
+    evals, evecs = np.linalg.eigh(C)
+    normals = evecs[:, :, 0]
+    # a plane: the neighbourhood spans two directions (not a scan-ring segment, which is nearly a
+    # line and would give an arbitrary normal) and is thin in the third
+    valid = ((cnt >= min_neighbors) & (evals[:, 1] > 0) & (evals[:, 1] >= min_planarity * evals[:, 2])
+             & (evals[:, 0] <= 0.25 * evals[:, 1]))
+    normals[~valid] = (0.0, 0.0, 1.0)
+    return np.ascontiguousarray(normals), valid
+
+
+def _plane_covariances(normals: np.ndarray, valid: np.ndarray, eps: float) -> np.ndarray:
+    """Segal's plane covariances eps n n^T + (I - n n^T); eps I (a point) where no plane was found."""
+    nn = np.einsum("ni,nj->nij", normals, normals)
+    C = np.eye(3)[None] - (1 - eps) * nn
+    C[~valid] = eps * np.eye(3)
+    return C
+
+
+def _inv_sym3(M: np.ndarray) -> np.ndarray:
+    """Inverse of symmetric (n, 3, 3) matrices by the adjugate (faster than LAPACK in a loop)."""
+    a, b, c = M[:, 0, 0], M[:, 0, 1], M[:, 0, 2]
+    d, e, f = M[:, 1, 1], M[:, 1, 2], M[:, 2, 2]
+    A = d * f - e * e
+    B = c * e - b * f
+    C = b * e - c * d
+    D = a * f - c * c
+    E = b * c - a * e
+    F = a * d - b * b
+    det = a * A + b * B + c * C
+    out = np.empty_like(M)
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = A, B, C
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = B, D, E
+    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = C, E, F
+    return out / det[:, None, None]
+
+
+def _robust_weights(r: np.ndarray, kernel: str, scale: float) -> np.ndarray:
+    """IRLS weights of residual magnitudes ``r`` for the robust kernel with the given scale."""
+    if kernel == "none":
+        return np.ones_like(r)
+    u = r / scale
+    if kernel == "cauchy":
+        return 1.0 / (1.0 + u * u)
+    if kernel == "tukey":
+        return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+    # huber
+    au = np.abs(u)
+    return np.where(au <= 1.0, 1.0, 1.0 / np.maximum(au, 1e-300))
+
+
+def _check_cloud(points, name: str) -> np.ndarray:
+    p, _ = as_points(points, name)
+    if len(p) < 3:
+        raise ValueError(f"{name} has {len(p)} point(s); ICP needs at least 3 non-collinear points [m]")
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    if s[0] <= 0 or s[1] <= 1e-9 * s[0]:
+        raise ValueError(f"{name} ({len(p)} points) is collinear or a single point (singular values "
+                         f"{np.round(s, 12).tolist()}); a rigid transform is undetermined about that line. "
+                         "Pass a cloud that spans at least a plane")
+    return p
+
+
+def _check_transform(T) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or \
+            not np.allclose(T[3], (0, 0, 0, 1)):
+        raise ValueError("init must be a rigid transform: its 3x3 block a proper rotation (R.T R = I, det +1) "
+                         "and its last row (0, 0, 0, 1)")
+    return T
+
+
+# ---------------------------------------------------------------------------------------------- result
+@dataclass
+class ICPResult:
+    """Outcome of :func:`icp`.
+
+    Attributes
+    ----------
+    R : (3, 3) float
+        Rotation mapping source onto target: ``target ~ source @ R.T + t``.
+    t : (3,) float [m]
+    transform : (4, 4) float
+        The same as a homogeneous matrix.
+    rmse : float [m]
+        Root mean square Euclidean distance of the inlier correspondences (within the final gate).
+    fitness : float
+        Inlier fraction: source points (after downsampling) with a target neighbour within the final gate.
+    iterations : int
+    converged : bool
+        The step fell below ``tolerance`` at the final gate with enough overlap.
+        ``False`` also when the clouds do not overlap; then ``R, t`` are the initial guess.
+    message : str
+    covariance : (6, 6) float
+        Covariance of the estimate, ordered (rotation vector [rad], translation [m]) of a small
+        left perturbation ``T_true = Exp(delta) T``; residual variance from the fit. NaN-free; a
+        degenerate direction shows as a very large variance.
+    wall_time : float [s]
+    method : str
+    n_source, n_target : int
+        Points after downsampling.
+    n_inliers : int
+    final_gate : float [m]
+    history : list of float
+        Inlier RMSE per iteration [m].
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    transform: np.ndarray
+    rmse: float
+    fitness: float
+    iterations: int
+    converged: bool
+    message: str
+    covariance: np.ndarray
+    wall_time: float
+    method: str = DEFAULT_METHOD
+    n_source: int = 0
+    n_target: int = 0
+    n_inliers: int = 0
+    final_gate: float = float("nan")
+    history: list = field(default_factory=list, repr=False)
+
+    @property
+    def success(self) -> bool:
+        """Alias of ``converged``."""
+        return self.converged
+
+
+# ---------------------------------------------------------------------------------------------- target
+class PreparedCloud:
+    """A cloud with its KD-tree and plane normals, reusable as an ICP target (or source).
+
+    Parameters
+    ----------
+    points : (n, 3) float [m]
+    voxel_size : float or None [m]
+        Downsampling voxel; None keeps every point.
+    normal_radius : float [m], optional
+        PCA radius of the normals, default 3 voxels (or 3 median point spacings).
+    """
+
+    def __init__(self, points, voxel_size: float | None = None, normal_radius: float | None = None,
+                 name: str = "points"):
+        p = _check_cloud(points, name)
+        self.raw_size = len(p)
+        if voxel_size is not None:
+            voxel_size = positive(voxel_size, "voxel_size", "m")
+            p = voxel_downsample(p, voxel_size)
+            if len(p) < 3:
+                raise ValueError(f"{name}: voxel_size={voxel_size} m leaves {len(p)} points; use a smaller voxel")
+        self.points = p
+        self.tree = cKDTree(p)
+        if voxel_size is None:
+            d, _ = self.tree.query(p[:: max(1, len(p) // 2000)], k=2, workers=-1)
+            spacing = float(np.median(d[:, 1])) if np.isfinite(d[:, 1]).any() else 1.0
+            voxel_size = spacing if spacing > 0 else 1.0
+        self.voxel_size = float(voxel_size)
+        self.normal_radius = float(normal_radius) if normal_radius is not None else 3.0 * self.voxel_size
+        self._normals = None
+
+    @property
+    def normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """(normals (n, 3), valid (n,)) computed on first use."""
+        if self._normals is None:
+            self._normals = estimate_normals(self.points, self.normal_radius, tree=self.tree)
+        return self._normals
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+# ---------------------------------------------------------------------------------------------- solver
+def _step_point_to_point(src, q, w):
+    """Weighted Kabsch: the (R, t) minimising sum w ||q - R src - t||^2 (absolute, not incremental)."""
+    ws = w / w.sum()
+    mp, mq = ws @ src, ws @ q
+    H = (src - mp).T @ ((q - mq) * ws[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, mq - R @ mp
+
+
+def _solve6(H, g):
+    """Solve H x = g for the 6-vector update; least squares if H is (near) singular."""
+    try:
+        c = np.linalg.cond(H)
+    except np.linalg.LinAlgError:  # pragma: no cover
+        c = np.inf
+    if np.isfinite(c) and c < 1e12:
+        return np.linalg.solve(H, g), False
+    return np.linalg.lstsq(H, g, rcond=1e-12)[0], True
+
+
+def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iterations: int = 50,
+        tolerance: float = 1e-5, relative_tolerance: float = 1e-6,
+        max_correspondence_distance: float | None = None, final_gate: float | None = None,
+        gate_shrink: float = 0.7, gate_settle: float = 0.25, voxel_size: float | None = None,
+        normal_radius: float | None = None, kernel: str = "cauchy", kernel_scale: float | None = None,
+        min_fitness: float = 0.2, min_correspondences: int = 10,
+        gicp_epsilon: float = GICP_EPSILON) -> ICPResult:
+    """Register ``source`` onto ``target``: find ``R, t`` with ``target ~ source @ R.T + t``.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float [m] or PreparedCloud
+        Point clouds, at least 3 non-collinear finite points each. A :class:`PreparedCloud`
+        (already downsampled, with tree and normals) is used as is, e.g. to reuse a target.
+    method : {"gicp", "point_to_plane", "point_to_point"}
+        Objective; ``"gicp"`` (default) is plane-to-plane generalized ICP, ``"point_to_point"``
+        the paper's Eq. 8 with the Kabsch/SVD step.
+    init : (4, 4) float, optional
+        Initial guess of the transform (a motion prior), default identity.
+    max_iterations : int
+    tolerance : float
+        Converged when, at the final gate, the update is below ``tolerance`` both in
+        translation [m] and in rotation [rad], or when the inlier count is unchanged and the
+        inlier RMSE changed by less than ``relative_tolerance`` (relative) between iterations.
+    relative_tolerance : float
+    max_correspondence_distance : float [m], optional
+        Initial correspondence gate; default 10 voxels. Pass about the size of the
+        initial-guess error (e.g. 15 for a 10 m offset).
+    final_gate : float [m], optional
+        The gate shrinks by ``gate_shrink`` down to this; default 1.5 voxels.
+    gate_shrink : float in (0, 1]
+    gate_settle : float
+        The gate shrinks after an iteration that moved the source (RMS) by less than
+        ``gate_settle`` times the gate, so a far initial guess keeps a loose gate until it settles.
+    voxel_size : float [m], optional
+        Voxel downsampling of both clouds; default None keeps all points (the gate and
+        the normal radius then scale with the median point spacing of the target).
+    normal_radius : float [m], optional
+        PCA radius of the normals (plane methods), default 3 voxels.
+    kernel : {"cauchy", "tukey", "huber", "none"}
+        Robust kernel on the residual (Euclidean distance for point-to-point and GICP,
+        plane distance for point-to-plane).
+    kernel_scale : float [m], optional
+        Kernel scale; default a third of the current gate (so it tightens with the gate).
+    min_fitness : float
+        A final inlier fraction below this is reported as ``converged=False`` (insufficient overlap).
+    min_correspondences : int
+        Fewer correspondences inside the gate stop the solve with ``converged=False``.
+    gicp_epsilon : float
+        Ratio of normal to in-plane variance of GICP's plane covariances.
+
+    Returns
+    -------
+    ICPResult
+
+    Raises
+    ------
+    ValueError
+        Fewer than 3 points, collinear or non-finite points, an unknown method or kernel,
+        or an ``init`` that is not rigid.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hopopt.localization import icp
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.uniform(-5, 5, (2000, 2))
+    >>> tgt = np.c_[xy, np.sin(xy[:, 0]) * np.cos(xy[:, 1])]
+    >>> R = np.array([[0.9986, -0.0523, 0.0], [0.0523, 0.9986, 0.0], [0.0, 0.0, 1.0]])
+    >>> R, _ = np.linalg.qr(R)
+    >>> src = (tgt - [0.1, 0.05, 0.0]) @ R   # so that tgt = src @ R.T + t
+    >>> res = icp(src, tgt, method="point_to_point", kernel="none", tolerance=1e-12)
+    >>> bool(res.converged), bool(np.allclose(res.R, R, atol=1e-8))
+    (True, True)
+    """
+    t_start = time.perf_counter()
+    if method not in METHODS:
+        raise ValueError(f"method={method!r}: use one of {METHODS}")
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel={kernel!r}: use one of {KERNELS}")
+    max_iterations = int(max_iterations)
+    if max_iterations < 1:
+        raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
+    tolerance = positive(tolerance, "tolerance", "m or rad")
+    if not (0 < gate_shrink <= 1):
+        raise ValueError(f"gate_shrink must be in (0, 1], got {gate_shrink!r}")
+    tgt = target if isinstance(target, PreparedCloud) else PreparedCloud(target, voxel_size, normal_radius, "target")
+    src_c = source if isinstance(source, PreparedCloud) else PreparedCloud(
+        source, voxel_size, normal_radius if normal_radius is not None else tgt.normal_radius, "source")
+    src = src_c.points
+    vox = tgt.voxel_size
+    g_min = positive(final_gate, "final_gate", "m") if final_gate is not None else 1.5 * vox
+    g0 = positive(max_correspondence_distance, "max_correspondence_distance", "m") \
+        if max_correspondence_distance is not None else 10.0 * vox
+    g0 = max(g0, g_min)
+    gate = g0
+    T0 = np.eye(4) if init is None else _check_transform(init).copy()
+    U, _, Vt = np.linalg.svd(T0[:3, :3])  # project onto SO(3): chained estimates drift off it
+    T0[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
+
+    if method != "point_to_point":
+        n_t, v_t = tgt.normals
+    if method == "gicp":
+        C_t = _plane_covariances(n_t, v_t, gicp_epsilon)
+        n_s, v_s = src_c.normals
+        C_s = _plane_covariances(n_s, v_s, gicp_epsilon)
+
+    history: list[float] = []
+    prev_nm = -1
+    recent: list = []
+    converged, degenerate = False, False
+    message = ""
+    it = 0
+    H = np.full((6, 6), np.nan)
+    sigma2 = np.nan
+    for it in range(1, max_iterations + 1):
+        ps = src @ R.T + t
+        d, j = tgt.tree.query(ps, k=1, distance_upper_bound=gate, workers=-1)
+        m = np.isfinite(d)
+        if method != "point_to_point":
+            m &= v_t[np.minimum(j, len(tgt) - 1)]  # a target plane is needed
+        nm = int(m.sum())
+        if nm < max(min_correspondences, 6):
+            message = (f"only {nm} correspondences within the {gate:.3g} m gate at iteration {it}: "
+                       "the clouds do not overlap (or the initial guess is too far); transform left at init")
+            log.info("icp: %s", message)
+            res = ICPResult(T0[:3, :3].copy(), T0[:3, 3].copy(), T0.copy(), float("nan"), nm / len(src), it,
+                            False, message, np.full((6, 6), np.inf), time.perf_counter() - t_start, method,
+                            len(src), len(tgt), nm, gate, history)
+            return res
+        p, q, dm = ps[m], tgt.points[j[m]], d[m]
+        history.append(float(np.sqrt(np.mean(dm * dm))))
+        scale = kernel_scale if kernel_scale is not None else gate / 3.0
+        if method == "point_to_point":
+            w = _robust_weights(dm, kernel, scale)
+            Rn, tn = _step_point_to_point(src[m], q, w)
+            dR = Rn @ R.T
+            dw, dt = so3_log(dR), tn - dR @ t
+            R, t = Rn, tn
+            res_sq = np.sum((q - src[m] @ R.T - t) ** 2, axis=1)
+            # Hessian of sum w ||r||^2 in the left perturbation (rotation vector, translation)
+            pf = src[m] @ R.T + t
+            S = skew(pf)
+            H = np.zeros((6, 6))
+            H[:3, :3] = np.einsum("n,nji,njk->ik", w, S, S)
+            H[:3, 3:] = -np.einsum("n,nji->ij", w, S)  # J = [-[p]x, I]; J^T J blocks
+            H[3:, :3] = H[:3, 3:].T
+            H[3:, 3:] = w.sum() * np.eye(3)
+            sigma2 = float(np.sum(w * res_sq) / max(1, 3 * nm - 6))
+        elif method == "point_to_plane":
+            nq = n_t[j[m]]
+            r = np.einsum("ij,ij->i", p - q, nq)
+            w = _robust_weights(np.abs(r), kernel, scale)
+            A = np.hstack([np.cross(p, nq), nq])
+            H = A.T @ (A * w[:, None])
+            g = -A.T @ (w * r)
+            x, deg = _solve6(H, g)
+            degenerate |= deg
+            dw, dt = x[:3], x[3:]
+            dR = so3_exp(dw)
+            R, t = dR @ R, dR @ t + dt
+            sigma2 = float(np.sum(w * r * r) / max(1, nm - 6))
+        else:  # gicp
+            Cq = C_t[j[m]]
+            Cp = np.einsum("ij,njk,lk->nil", R, C_s[m], R)
+            W = _inv_sym3(Cq + Cp)
+            dvec = q - p  # residual q - (R p + t)
+            w = _robust_weights(dm, kernel, scale)
+            W = W * w[:, None, None]
+            S = skew(p)
+            # d(residual)/d(delta) = [ [p]x, -I ]
+            WS = np.einsum("nij,njk->nik", W, S)
+            H = np.zeros((6, 6))
+            H[:3, :3] = np.einsum("nji,njk->ik", S, WS)
+            H[:3, 3:] = -np.einsum("nji,njk->ik", S, W)
+            H[3:, :3] = H[:3, 3:].T
+            H[3:, 3:] = W.sum(axis=0)
+            Wd = np.einsum("nij,nj->ni", W, dvec)
+            g = -np.concatenate([np.einsum("nji,nj->i", S, Wd), -Wd.sum(axis=0)])
+            x, deg = _solve6(H, g)
+            degenerate |= deg
+            dw, dt = x[:3], x[3:]
+            dR = so3_exp(dw)
+            R, t = dR @ R, dR @ t + dt
+            sigma2 = float(np.einsum("ni,ni->", dvec, Wd) / max(1, 3 * nm - 6))
+        step_small = np.linalg.norm(dt) < tolerance and np.linalg.norm(dw) < tolerance
+        gate_used = gate
+        # tighten the gate once the cloud moves by less than a fraction of it per iteration
+        moved = float(np.sqrt(np.mean(np.sum((src @ R.T + t - ps) ** 2, axis=1))))
+        if moved < gate_settle * gate:
+            gate = max(g_min, gate * gate_shrink)
+        # or the correspondence set and its rmse stopped changing (Open3D's relative criteria)
+        stalled = (gate_used <= g_min and len(history) > 1 and nm == prev_nm
+                   and abs(history[-1] - history[-2]) <= relative_tolerance * history[-1])
+        prev_nm = nm
+        # or it cycles between a few correspondence sets (it returns to a recent transform)
+        cycling = gate_used <= g_min and any(np.linalg.norm(t - tp) < tolerance and rotation_angle(R @ Rp.T) < tolerance
+                                        for Rp, tp in recent[:-1])
+        recent = ([*recent, (R.copy(), t.copy())])[-5:] if gate_used <= g_min else []
+        if gate_used <= g_min and (step_small or stalled or cycling):
+            converged = True
+            break
+    # final statistics at the final gate
+    ps = src @ R.T + t
+    d, _ = tgt.tree.query(ps, k=1, distance_upper_bound=g_min, workers=-1)
+    m = np.isfinite(d)
+    n_in = int(m.sum())
+    fitness = n_in / len(src)
+    rmse = float(np.sqrt(np.mean(d[m] ** 2))) if n_in else float("nan")
+    try:
+        cov = sigma2 * np.linalg.pinv(H, rcond=1e-14, hermitian=True) if np.all(np.isfinite(H)) \
+            else np.full((6, 6), np.inf)
+    except np.linalg.LinAlgError:  # pragma: no cover
+        cov = np.full((6, 6), np.inf)
+    if converged and fitness < min_fitness:
+        converged = False
+        message = (f"insufficient overlap: inlier fraction {fitness:.3f} < min_fitness={min_fitness} "
+                   f"within the final {g_min:.3g} m gate")
+    elif converged:
+        message = f"converged after {it} iterations (rmse {rmse:.4g} m, fitness {fitness:.3f})"
+    else:
+        message = (f"not converged: {max_iterations} iterations reached (last gate {gate:.3g} m, "
+                   f"rmse {rmse:.4g} m, fitness {fitness:.3f}); raise max_iterations or loosen tolerance")
+    if degenerate:
+        message += "; geometry degenerate in some direction (least-squares step used)"
+    T = to_transform(R, t)
+    return ICPResult(R, t, T, rmse, fitness, it, converged, message, cov, time.perf_counter() - t_start,
+                     method, len(src), len(tgt), n_in, g_min, history)
