@@ -409,7 +409,12 @@ def test_property_round_trip(d1, d2, n1, n2, tof_h, prograde):
     r1, r2 = n1 * unit(d1), n2 * unit(d2)
     assume(np.linalg.norm(r2 - r1) > 1e-3)
     tof = tof_h * 3600.0
-    v1, v2 = lambert(r1, r2, tof, GM, prograde=prograde)
+    try:
+        v1, v2 = lambert(r1, r2, tof, GM, prograde=prograde)
+    except LambertError as exc:  # documented: antipodal along z needs a plane hint
+        assert "pass normal=" in str(exc)
+        assert np.linalg.norm(np.cross(unit(r1), [0.0, 0.0, 1.0])) < 1e-8 and unit(r1) @ unit(r2) < 0
+        v1, v2 = lambert(r1, r2, tof, GM, prograde=prograde, normal=[1.0, 0.0, 0.0])
     assume(periapsis(r1, v1) > 5.0)
     rf, vf = propagate(r1, v1, tof)
     assert np.linalg.norm(rf - r2) < 1e-6
