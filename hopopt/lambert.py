@@ -521,6 +521,10 @@ def hop_guess(gm, omega, r0, rf, tof, *, center=(0.0, 0.0, 0.0), way="short", no
     nref = _ZHAT if normal is None else _normal(normal)
     px, py, pz = ax - cx, ay - cy, az - cz
     qx, qy, qz = bx - cx, by - cy, bz - cz
+    if px == 0.0 and py == 0.0 and pz == 0.0:
+        raise LambertError(f"r0 must differ from center={[cx, cy, cz]} m (the attracting point); pass a surface point")
+    if qx == 0.0 and qy == 0.0 and qz == 0.0:
+        raise LambertError(f"rf must differ from center={[cx, cy, cz]} m (the attracting point); pass a surface point")
     th = w * tof
     cs, sn = math.cos(th), math.sin(th)
     q_in = (cs * qx - sn * qy, sn * qx + cs * qy, qz)

@@ -495,6 +495,11 @@ def test_hop_guess_bad_way():
         hop_guess(GM, OMEGA, R1, R2, 3600.0, way="shortest")
 
 
+def test_hop_guess_point_at_center():
+    with pytest.raises(LambertError, match="r0 must differ from center"):
+        hop_guess(GM, OMEGA, [1.0, 2.0, 3.0], R2, 3600.0, center=[1.0, 2.0, 3.0])
+
+
 def test_hop_guess_bad_gm():
     with pytest.raises(LambertError, match="gm"):
         hop_guess(-1.0, OMEGA, R1, R2, 3600.0)
