@@ -5,9 +5,10 @@ Usage::
     OPENBLAS_NUM_THREADS=1 python benchmarks/lambert.py [--n 540] [--repeats 7] [--seed 0]
 
 Geometries: GM 2.34 m^3/s^2 (Itokawa-like), radii 100-300 m, tof 0.3-2 h, both directions, one in
-six with a transfer angle of 1e-7 to 1e-2 rad. Each method runs over all geometries per repeat
-(methods interleaved); the table gives the best repeat's time per solve and the ratio to
-lamberthub with all arguments passed (numba; the anchors' 1.8 us figure).
+six with a transfer angle of 1e-7 to 1e-2 rad. Methods are interleaved on short chunks of
+geometries; each chunk keeps its fastest repeat (robust to preemption on a shared machine). The
+table gives time per solve and the ratio to lamberthub with all arguments passed (numba; the
+anchors' 1.8 us figure).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
 
 from hopopt.lambert import _ZHAT, _solve, hop_guess, lambert  # noqa: E402
 
@@ -49,7 +51,8 @@ def geometries(n: int, seed: int):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=540)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--chunk", type=int, default=20, help="geometries per timed chunk")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
@@ -66,47 +69,56 @@ def main() -> None:
         b1, b2 = izzo2015(GM, r1, r2, tof, 0, pro, True, 35, 1e-13, 1e-13)
         dmax = max(dmax, np.linalg.norm(a1 - b1) / np.linalg.norm(b1), np.linalg.norm(a2 - b2) / np.linalg.norm(b2))
 
-    def run_hopopt():
-        for r1, r2, tof, pro in geo:
+    def run_hopopt(chunk, tchunk):
+        for r1, r2, tof, pro in chunk:
             lambert(r1, r2, tof, GM, prograde=pro)
 
-    def run_core():
-        for r1, r2, tof, pro in tup:
+    def run_core(chunk, tchunk):
+        for r1, r2, tof, pro in tchunk:
             _solve(r1, r2, tof, GM, 0, True, 35, 1e-12, _ZHAT, 1 if pro else -1)
 
-    def run_hop_guess():
-        for r1, r2, tof, _ in geo:
+    def run_hop_guess(chunk, tchunk):
+        for r1, r2, tof, _ in chunk:
             hop_guess(GM, omega, r1, r2, tof)
 
-    def run_lh_tight():
-        for r1, r2, tof, pro in geo:
+    def run_lh_tight(chunk, tchunk):
+        for r1, r2, tof, pro in chunk:
             izzo2015(GM, r1, r2, tof, 0, pro, True, 35, 1e-13, 1e-13)
 
-    def run_lh_all():
-        for r1, r2, tof, pro in geo:
+    def run_lh_all(chunk, tchunk):
+        for r1, r2, tof, pro in chunk:
             izzo2015(GM, r1, r2, tof, 0, pro, True, 35, 1e-5, 1e-7)
 
-    def run_lh_default():
-        for r1, r2, tof, pro in geo[: max(1, len(geo) // 10)]:
+    def run_lh_default(chunk, tchunk):
+        for r1, r2, tof, pro in chunk[:2]:
             izzo2015(GM, r1, r2, tof, prograde=pro)
 
     methods = [
-        ("lamberthub.izzo2015, all args (atol 1e-5, rtol 1e-7)", run_lh_all, len(geo)),
-        ("lamberthub.izzo2015, all args (atol=rtol=1e-13)", run_lh_tight, len(geo)),
-        ("lamberthub.izzo2015, defaults by keyword", run_lh_default, max(1, len(geo) // 10)),
-        ("hopopt.lambert (arrays in/out, validated)", run_hopopt, len(geo)),
-        ("hopopt.lambert core (_solve on float tuples)", run_core, len(geo)),
-        ("hopopt.hop_guess (rotating frame)", run_hop_guess, len(geo)),
+        ("lamberthub.izzo2015, all args (atol 1e-5, rtol 1e-7)", run_lh_all, 1.0),
+        ("lamberthub.izzo2015, all args (atol=rtol=1e-13)", run_lh_tight, 1.0),
+        ("lamberthub.izzo2015, defaults by keyword (2 per chunk)", run_lh_default, None),
+        ("hopopt.lambert (arrays in/out, validated)", run_hopopt, 1.0),
+        ("hopopt.lambert core (_solve on float tuples)", run_core, 1.0),
+        ("hopopt.hop_guess (rotating frame)", run_hop_guess, 1.0),
     ]
-    best = {name: np.inf for name, _, _ in methods}
-    for _ in range(args.repeats):
-        for name, fn, count in methods:
-            t0 = time.perf_counter()
-            fn()
-            best[name] = min(best[name], (time.perf_counter() - t0) / count)
+    # The machine is shared: time short chunks (~0.1-0.5 ms) many times, keep each chunk's fastest
+    # run (least preempted), and sum the per-chunk minima.
+    size = args.chunk
+    chunks = [(geo[i:i + size], tup[i:i + size]) for i in range(0, len(geo), size)]
+    mins = {name: [np.inf] * len(chunks) for name, _, _ in methods}
+    for _ in tqdm(range(args.repeats), desc="repeats", leave=False):
+        for k, (chunk, tchunk) in enumerate(chunks):
+            for name, fn, _ in methods:
+                t0 = time.perf_counter()
+                fn(chunk, tchunk)
+                mins[name][k] = min(mins[name][k], time.perf_counter() - t0)
+    best = {}
+    for name, _, per in methods:
+        count = len(geo) if per else sum(min(2, len(c)) for c, _ in chunks)
+        best[name] = sum(mins[name]) / count
 
     ref = best[methods[0][0]]
-    print(f"{len(geo)} geometries, seed {args.seed}, best of {args.repeats} repeats; "
+    print(f"{len(geo)} geometries, seed {args.seed}, chunks of {size}, best of {args.repeats} repeats per chunk; "
           f"max |v - v_lamberthub| / |v_lamberthub| = {dmax:.2e}")
     print(f"{'method':56s} {'us/solve':>10s} {'ratio':>8s}")
     for name, _, _ in methods:
