@@ -102,18 +102,25 @@ def bench_model(res, n_batch, n_single, repeat, casadi_points):
 
     cpts = single[:casadi_points]
     for kind in symbolic.KINDS:
+        symbolic.release(body)
         t0 = time.perf_counter()
         f = symbolic.gravity_function(body, kind)
+        build = time.perf_counter() - t0
         r = ca.MX.sym("r", 3)
         U, g = f(r)
+        t0 = time.perf_counter()
         jac = ca.Function("gravity_jac", [r], [U, g, ca.jacobian(g, r)])
-        build = time.perf_counter() - t0
-        f(cpts[0])
         jac(cpts[0])
+        build_jac = time.perf_counter() - t0
+        tf = symbolic.tensor_function(body, kind)
+        f(cpts[0])
+        tf(cpts[0])
         t = best(lambda f=f: [f(p) for p in cpts], repeat)
         row("single", f"CasADi {kind} U+g (build {build:.2f} s)", t, len(cpts), ref_single)
         t = best(lambda jac=jac: [jac(p) for p in cpts], max(1, repeat - 1))
-        row("single", f"CasADi {kind} U+g+jacobian(g)", t, len(cpts), ref_single)
+        row("single", f"CasADi {kind} U+g+jacobian(g) (build+1st call {build_jac:.2f} s)", t, len(cpts), ref_single)
+        t = best(lambda tf=tf: [tf(p) for p in cpts], max(1, repeat - 1))
+        row("single", f"CasADi {kind} tensor_function U+g+T", t, len(cpts), ref_single)
     return body, nf, rows
 
 

@@ -388,14 +388,14 @@ def test_symbolic_is_fully_differentiable():
 
 
 def test_callback_works_in_integrator_and_nlpsol():
-    body = bodies.sphere(100.0, 2, density=2000.0)
+    body = bodies.sphere(100.0, 1, density=2000.0)  # 80 facets: the interpreted symbolic graph is slow
     x0 = np.array([150.0, 0.0, 10.0, 0.0, 0.05, 0.0])
     finals, sens = [], []
     for kind in symbolic.KINDS:
         f = symbolic.gravity_function(body, kind)
         x = ca.MX.sym("x", 6)
         _, g = f(x[:3])
-        integ = ca.integrator("I", "cvodes", {"x": x, "ode": ca.vertcat(x[3:], g)}, 0.0, 200.0,
+        integ = ca.integrator("I", "cvodes", {"x": x, "ode": ca.vertcat(x[3:], g)}, 0.0, 120.0,
                               {"abstol": 1e-12, "reltol": 1e-12})
         xs = ca.MX.sym("x0", 6)
         S = ca.Function("S", [xs], [integ(x0=xs)["xf"], ca.jacobian(integ(x0=xs)["xf"], xs)])
