@@ -8,8 +8,10 @@ the problem is reduced to the transfer parameter ``lambda`` and the non-dimensio
 
 Differences from the reference implementations, all for accuracy near degenerate geometries:
 
-* ``lambda = sqrt(r1 r2) / s * |i_r1 + i_r2| / 2`` and ``sigma = sqrt(r1 r2) |i_r1 - i_r2| / c`` replace
-  ``sqrt(1 - c/s)`` and ``sqrt(1 - rho^2)``, which lose half the digits near 180 deg and 0 deg.
+* ``lambda = sqrt(r1 r2) cos(theta/2) / s`` and ``sigma = 2 sqrt(r1 r2) sin(theta/2) / c``, with the half
+  angles from ``sin(theta) = |r1 x r2| / (r1 r2)`` and ``cos(theta)`` without cancellation, replace
+  ``sqrt(1 - c/s)`` and ``sqrt(1 - rho^2)``, which lose half the digits near 180 deg and 0 deg
+  (lamberthub's tangential speed is off by ~eps / sigma^2 relative: 2e-3 at 1e-7 rad).
 * The transfer plane is always the plane through r1 (the arc's start), so the rounding of
   ``r1 x r2`` near 0/180 deg only tilts it about r1: the arrival point stays exact to ~eps |r2|.
 * Below ``COLLINEAR_SIN`` (positions (anti)parallel) the plane is taken from a reference direction
