@@ -437,6 +437,21 @@ def test_callback_wraps_any_gravity_model_and_symbolic_refuses_non_polyhedral():
     assert symbolic.gravity_function(body, "callback") is f  # cached, callbacks kept alive
 
 
+def test_callback_survives_garbage_collection():
+    """The Python callbacks stay alive after every user reference to the Function is dropped."""
+    import gc
+
+    body = bodies.sphere(100.0, 1)
+    r = ca.MX.sym("r", 3)
+    _, g = symbolic.gravity_function(body, "callback", name="gc_probe")(r)
+    outer = ca.Function("outer", [r], [ca.jacobian(g, r), g])
+    del g
+    gc.collect()
+    T, g1 = (np.array(v) for v in outer([150.0, 20.0, -5.0]))
+    np.testing.assert_allclose(T, body.gravity_gradient([150.0, 20.0, -5.0]), rtol=1e-14, atol=0)
+    np.testing.assert_allclose(g1.ravel(), body.acceleration([150.0, 20.0, -5.0]), rtol=1e-14, atol=0)
+
+
 # ---------------------------------------------------------------------- far field
 @pytest.mark.data
 def test_far_field_tends_to_point_mass(itokawa_4k):
