@@ -137,7 +137,8 @@ def main():
     for res in args.models.split(","):
         body, nf, rows = bench_model(res, args.batch, args.single, args.repeat, args.casadi_points)
         print(f"\n### Itokawa {res}: {nf} facets, {len(body.mesh.vertices)} vertices "
-              f"(batch {args.batch}, single {args.single} points)")
+              f"(batch {args.batch}, single {args.single} points; C kernel SIMD width "
+              f"{body.gravity.simd_width} doubles)")
         print("| case | implementation | ms / point | ns / facet | ratio vs p-g serial |")
         print("|---|---|---:|---:|---:|")
         for case, impl, per, ref in rows:

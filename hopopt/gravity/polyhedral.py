@@ -269,6 +269,8 @@ class PolyhedralGravity(GravityModel):
                 warnings.warn("no C compiler: polyhedral gravity uses the slower NumPy path",
                               RuntimeWarning, stacklevel=2)
         self.backend = "c" if self._lib is not None else "numpy"
+        #: doubles per SIMD vector in the compiled kernel's atan2/log1p passes (1: scalar)
+        self.simd_width = int(self._lib.hopopt_vector_width()) if self._lib is not None else 1
         self.threads = int(threads) if threads else int(os.environ.get("HOPOPT_THREADS", "0"))
         self.radius = float(np.sqrt((self.data.vertices**2).sum(1)).max())
         self.evaluations = 0  # field points evaluated so far (all paths)
