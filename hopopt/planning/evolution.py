@@ -1,0 +1,383 @@
+"""Evolutionary optimisation of multi-hop paths (Kalita & Thangavelautham, Eqs. 9-10, Figure 5).
+
+An individual is a path ``Pi = [r_1 ... r_{n+1}]`` (surface points, start and
+goal fixed) with transfer times ``Gamma = [tau_1 ... tau_n]``; its hop count n
+is its own. The launch velocities ``Lambda`` come from the hop solver. The cost
+is the paper's penalty function (Eq. 10)
+
+    J = sum_i |v0_i| + 100 sum_i [max(0, |v0_i| - v_e,i)^2
+                                  + max(0, theta_1,i - 45 deg)^2 + max(0, theta_2,i - 45 deg)^2]
+
+with speeds in m/s and **angles in radians** (1 deg over the cone costs
+100 * 0.01745^2 = 0.030 m/s, comparable to one hop's launch speed; in degrees
+the penalty would dwarf the objective by 1e4). hopopt adds what the paper's
+constraints leave implicit:
+
+* a hop that does not converge, or whose chord exceeds the hop range Delta_max,
+  costs ``FAIL_COST`` (10 m/s, far above any feasible path) plus the relative
+  excess of its chord (the hop is not even solved);
+* a hop whose arc passes through the mesh costs ``CLEARANCE_COST`` (1 m/s)
+  plus 100 (depth [m])^2.
+
+Each generation: N children by tournament selection, crossover (two paths
+spliced at their closest pair of interior vertices, met at the projected
+midpoint) and Gaussian mutation (each interior vertex moves by N(0, sigma_Pi^2)
+per axis with probability 1/n and is projected back onto the mesh; each tau is
+multiplied by 1 + N(0, sigma_Gamma^2) with probability 1/n; with probability
+``p_delete`` one interior vertex is removed when the merged chord fits Delta);
+N/2 new RRT samples are injected; the fittest N of parents, children and
+samples survive. Hop solutions are cached by (r0, rf, tau), so unchanged genes
+are never re-solved; fitness evaluation batches the new hops of a generation
+and may run them in a process pool, which does not change any result.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rrt import Edge, HopOracle, surface_rrt
+
+log = logging.getLogger(__name__)
+
+#: penalty weight of Eq. (10)
+PENALTY_WEIGHT = 100.0
+#: cost of a hop that cannot be solved or is longer than the hop range [m/s]
+FAIL_COST = 10.0
+#: cost of a hop whose arc passes through the body [m/s] (plus 100 depth^2)
+CLEARANCE_COST = 1.0
+
+
+@dataclass
+class Individual:
+    """A candidate path.
+
+    Attributes
+    ----------
+    nodes : (n+1, 3) float [m]
+    tofs : (n,) float [s]
+    cost : float
+        J of Eq. (10) plus hopopt's failure penalties [m/s].
+    edges : list of Edge or None
+    feasible : bool
+        Every hop admissible and within the hop range.
+    origin : str
+        "rrt", "child" or "inject".
+    """
+
+    nodes: np.ndarray
+    tofs: np.ndarray
+    cost: float = float("inf")
+    edges: list | None = None
+    feasible: bool = False
+    origin: str = "rrt"
+    delta: float = float("nan")
+    guesses: list | None = field(default=None, repr=False)
+
+    @property
+    def n_hops(self) -> int:
+        return len(self.tofs)
+
+    @property
+    def total_delta_v(self) -> float:
+        """Sum of launch speeds [m/s] (inf when a hop is unsolved)."""
+        if self.edges is None:
+            return float("inf")
+        return float(sum(e.delta_v for e in self.edges))
+
+
+def hop_cost(e: Edge | None, chord: float, max_hop: float, cone_max: float) -> tuple[float, bool]:
+    """Cost contribution [m/s] of one hop and whether it is admissible."""
+    if e is None or chord > max_hop * (1 + 1e-9):
+        return FAIL_COST * (1.0 + max(0.0, chord - max_hop) / max_hop), False
+    if not e.success or e.v0 is None:
+        return FAIL_COST, False
+    v = e.delta_v
+    pen = (max(0.0, v - e.escape_speed) ** 2 + max(0.0, e.launch_angle - cone_max) ** 2
+           + max(0.0, e.landing_angle - cone_max) ** 2)
+    c = v + PENALTY_WEIGHT * pen
+    if np.isfinite(e.clearance) and not e.clearance > e.clearance_min:
+        c += CLEARANCE_COST + PENALTY_WEIGHT * (e.clearance_min - e.clearance) ** 2
+    return c, e.admissible
+
+
+@dataclass
+class EAResult:
+    """Outcome of :func:`evolve`.
+
+    Attributes
+    ----------
+    best : Individual or None
+        Lowest-cost feasible individual seen (None when none was feasible).
+    best_any : Individual or None
+        Lowest-cost individual of the last population (may be infeasible).
+    history_best, history_mean : (G+1,) float [m/s]
+        Best and mean cost J of the population after each generation (entry 0: initial population).
+    history_feasible : (G+1,) int
+        Feasible individuals in each population.
+    population : list of Individual
+    success : bool
+    message : str
+    generations : int
+    rrt_samples : int
+        RRT samples drawn (initial and injected).
+    timings : dict [s]
+        "rrt" (initial population), "ea" (generations, including injected samples).
+    """
+
+    best: Individual | None
+    best_any: Individual | None
+    history_best: np.ndarray
+    history_mean: np.ndarray
+    history_feasible: np.ndarray
+    population: list
+    success: bool
+    message: str
+    generations: int
+    rrt_samples: int
+    timings: dict
+
+
+class Evolver:
+    """State of one evolutionary run (see :func:`evolve`)."""
+
+    def __init__(self, oracle: HopOracle, start, goal, *, max_hop: float, delta_range, rng, rrt_iterations: int,
+                 goal_bias: float, sigma_pi: float | None, sigma_gamma: float, crossover_rate: float,
+                 p_delete: float, weight: str):
+        self.o = oracle
+        self.body = oracle.body
+        self.start = np.asarray(start, float)
+        self.goal = np.asarray(goal, float)
+        self.max_hop = float(max_hop)
+        self.delta_range = delta_range
+        self.rng = rng
+        self.rrt_iterations = int(rrt_iterations)
+        self.goal_bias = goal_bias
+        self.sigma_pi = 0.1 * self.max_hop if sigma_pi is None else float(sigma_pi)
+        self.sigma_gamma = float(sigma_gamma)
+        self.crossover_rate = float(crossover_rate)
+        self.p_delete = float(p_delete)
+        self.weight = weight
+        self.cone_max = oracle.options["cone_max"]
+        self.samples = 0
+        self.last_message = ""
+
+    # -------------------------------------------------------------- samples
+    def draw_delta(self) -> float:
+        a, b = self.delta_range
+        return float(a) if a == b else float(self.rng.uniform(a, b))
+
+    def rrt_sample(self, verify: bool, origin: str) -> Individual | None:
+        delta = self.draw_delta()
+        self.samples += 1
+        r = surface_rrt(self.o, self.start, self.goal, delta=delta, rng=self.rng, iterations=self.rrt_iterations,
+                        goal_bias=self.goal_bias, lazy=True, weight=self.weight, verify=verify)
+        self.last_message = r.message
+        if not r.success:
+            log.debug("RRT sample failed: %s", r.message)
+            return None
+        if verify:
+            tofs = r.tofs
+            guesses = [e.v0 for e in r.edges]
+        else:
+            tofs = np.array([self.o.sample_tof(self.rng, a, b) for a, b in zip(r.path[:-1], r.path[1:], strict=True)])
+            guesses = None
+        return Individual(r.path.copy(), np.asarray(tofs, float), origin=origin, delta=delta, guesses=guesses)
+
+    # -------------------------------------------------------------- fitness
+    def evaluate(self, inds: list[Individual]) -> None:
+        tasks, where = [], []
+        for k, ind in enumerate(inds):
+            if ind.edges is not None:
+                continue
+            for i in range(ind.n_hops):
+                a, b = ind.nodes[i], ind.nodes[i + 1]
+                if np.linalg.norm(b - a) > self.max_hop * (1 + 1e-9):
+                    continue
+                g = ind.guesses[i] if ind.guesses is not None and i < len(ind.guesses) else None
+                tasks.append((a, b, float(ind.tofs[i]), g))
+                where.append((k, i))
+        res = self.o.solve_many(tasks)
+        got = {kw: e for kw, e in zip(where, res, strict=True)}
+        for k, ind in enumerate(inds):
+            if ind.edges is not None:
+                continue
+            edges, total, ok = [], 0.0, True
+            for i in range(ind.n_hops):
+                e = got.get((k, i))
+                chord = float(np.linalg.norm(ind.nodes[i + 1] - ind.nodes[i]))
+                c, adm = hop_cost(e, chord, self.max_hop, self.cone_max)
+                edges.append(e)
+                total += c
+                ok &= adm
+            ind.edges, ind.cost, ind.feasible = edges, float(total), bool(ok)
+            ind.guesses = None
+
+    # -------------------------------------------------------------- variation
+    def _project(self, p: np.ndarray) -> np.ndarray:
+        return self.body.closest_point(p)[0]
+
+    def crossover(self, a: Individual, b: Individual) -> Individual:
+        ia, ib = a.nodes[1:-1], b.nodes[1:-1]
+        if len(ia) == 0 or len(ib) == 0:
+            return self.copy(a)
+        d = np.linalg.norm(ia[:, None, :] - ib[None, :, :], axis=2)
+        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[i, j] > 0.5 * self.max_hop:
+            return self.copy(a)
+        i, j = int(i) + 1, int(j) + 1          # indices into the full node arrays
+        m = a.nodes[i] if d[i - 1, j - 1] == 0 else self._project(0.5 * (a.nodes[i] + b.nodes[j]))
+        nodes = np.vstack([a.nodes[:i], m[None], b.nodes[j + 1:]])
+        tofs = np.concatenate([a.tofs[:i], b.tofs[j:]])
+        guesses = [e.v0 if e is not None else None for e in (a.edges or [None] * a.n_hops)][:i] + \
+                  [e.v0 if e is not None else None for e in (b.edges or [None] * b.n_hops)][j:]
+        return Individual(nodes, tofs, origin="child", delta=a.delta, guesses=guesses)
+
+    def copy(self, a: Individual) -> Individual:
+        g = [e.v0 if e is not None else None for e in a.edges] if a.edges is not None else None
+        return Individual(a.nodes.copy(), a.tofs.copy(), origin="child", delta=a.delta, guesses=g)
+
+    def mutate(self, c: Individual) -> Individual:
+        rng = self.rng
+        n = c.n_hops
+        nodes, tofs = c.nodes.copy(), c.tofs.copy()
+        guesses = list(c.guesses) if c.guesses is not None else [None] * n
+        changed = False
+        if n >= 2 and rng.random() < self.p_delete:
+            k = int(rng.integers(1, n))                  # interior vertex to remove
+            if np.linalg.norm(nodes[k + 1] - nodes[k - 1]) <= self.max_hop:
+                mu, _ = self.o.tof_params(nodes[k - 1], nodes[k + 1])
+                nodes = np.delete(nodes, k, axis=0)
+                tofs = np.concatenate([tofs[:k - 1], [mu], tofs[k + 1:]])
+                guesses = guesses[:k - 1] + [None] + guesses[k + 1:]
+                n -= 1
+                changed = True
+        p = 1.0 / max(n, 1)
+        while not changed:
+            for k in range(1, n):
+                if rng.random() < p:
+                    nodes[k] = self._project(nodes[k] + self.sigma_pi * rng.standard_normal(3))
+                    changed = True
+            for k in range(n):
+                if rng.random() < p:
+                    tofs[k] = max(tofs[k] * (1.0 + self.sigma_gamma * float(rng.standard_normal())), 0.2 * tofs[k])
+                    changed = True
+        return Individual(nodes, tofs, origin=c.origin, delta=c.delta, guesses=guesses)
+
+    def tournament(self, pop: list[Individual]) -> Individual:
+        i, j = self.rng.integers(len(pop), size=2)
+        return pop[i] if (pop[i].cost, i) <= (pop[j].cost, j) else pop[j]
+
+
+def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: int = 10, generations: int = 20,
+           delta_range=None, inject: int | None = None, rrt_iterations: int = 300, goal_bias: float = 0.1,
+           sigma_pi: float | None = None, sigma_gamma: float = 0.1, crossover_rate: float = 0.5,
+           p_delete: float = 0.2, weight: str = "delta_v", progress: bool = False,
+           max_sample_attempts: int | None = None) -> EAResult:
+    """Evolve multi-hop paths from ``start`` to ``goal`` (Figure 5).
+
+    Parameters
+    ----------
+    oracle : HopOracle
+        Hop solver on the search body.
+    start, goal : (3,) float [m]
+        Surface points of the search body.
+    max_hop : float [m]
+        Hop range: no hop chord may exceed it.
+    rng : numpy.random.Generator
+    population : int
+        N, individuals kept per generation.
+    generations : int
+        Generations after the initial population.
+    delta_range : (a, b) float [m], optional
+        Delta ~ U(a, b) for each RRT sample (default fixed Delta = max_hop); b <= max_hop.
+    inject : int, optional
+        RRT samples added per generation (default N // 2).
+    sigma_pi : float [m]
+        Standard deviation of vertex mutation per axis (default 0.1 max_hop).
+    sigma_gamma : float
+        Relative standard deviation of tau mutation.
+    crossover_rate, p_delete : float
+        Probabilities of a crossover per child and of a vertex deletion per mutation.
+    progress : bool
+        tqdm bar over generations.
+    """
+    t0 = time.perf_counter()
+    if delta_range is None:
+        delta_range = (max_hop, max_hop)
+    ev = Evolver(oracle, start, goal, max_hop=max_hop, delta_range=delta_range, rng=rng,
+                 rrt_iterations=rrt_iterations, goal_bias=goal_bias, sigma_pi=sigma_pi, sigma_gamma=sigma_gamma,
+                 crossover_rate=crossover_rate, p_delete=p_delete, weight=weight)
+    N = int(population)
+    n_inject = N // 2 if inject is None else int(inject)
+    attempts = max_sample_attempts if max_sample_attempts is not None else 3 * N
+    pop: list[Individual] = []
+    for _ in range(attempts):
+        if len(pop) >= N:
+            break
+        ind = ev.rrt_sample(verify=True, origin="rrt")
+        if ind is not None:
+            pop.append(ind)
+    t_rrt = time.perf_counter() - t0
+    if not pop:
+        return EAResult(None, None, np.array([]), np.array([]), np.array([], dtype=int), [], False,
+                        f"no RRT sample reached the goal in {attempts} attempts (last: {ev.last_message})", 0,
+                        ev.samples, {"rrt": t_rrt, "ea": 0.0})
+    ev.evaluate(pop)
+    pop = _select(pop, N)
+    best = _best_feasible(pop, None)
+    hb, hm, hf = [pop[0].cost], [float(np.mean([p.cost for p in pop]))], [sum(p.feasible for p in pop)]
+    t1 = time.perf_counter()
+    from tqdm.auto import tqdm
+    bar = tqdm(range(int(generations)), desc="EA", unit="gen", disable=not progress, leave=False)
+    for _g in bar:
+        children = []
+        for _ in range(N):
+            a = ev.tournament(pop)
+            if ev.rng.random() < ev.crossover_rate and len(pop) > 1:
+                b = ev.tournament(pop)
+                c = ev.crossover(a, b) if b is not a else ev.copy(a)
+            else:
+                c = ev.copy(a)
+            children.append(ev.mutate(c))
+        new = []
+        for _ in range(n_inject):
+            ind = ev.rrt_sample(verify=False, origin="inject")
+            if ind is not None:
+                new.append(ind)
+        ev.evaluate(children + new)
+        pop = _select(pop + children + new, N)
+        best = _best_feasible(pop, best)
+        hb.append(pop[0].cost)
+        hm.append(float(np.mean([p.cost for p in pop])))
+        hf.append(sum(p.feasible for p in pop))
+        bar.set_postfix(best=f"{pop[0].cost:.4g}", hops=oracle.hops_solved)
+    bar.close()
+    timings = {"rrt": t_rrt, "ea": time.perf_counter() - t1}
+    ok = best is not None
+    msg = (f"best feasible path: {best.n_hops} hops, total Delta-v {best.total_delta_v:.5g} m/s"
+           if ok else f"no feasible individual after {generations} generations (best J {pop[0].cost:.4g})")
+    return EAResult(best, pop[0], np.array(hb), np.array(hm), np.array(hf, dtype=int), pop, ok, msg,
+                    int(generations), ev.samples, timings)
+
+
+def _select(pool: list[Individual], n: int) -> list[Individual]:
+    order = np.argsort(np.array([p.cost for p in pool]), kind="stable")
+    return [pool[i] for i in order[:n]]
+
+
+def _best_feasible(pop, best):
+    for p in pop:
+        if p.feasible and (best is None or p.cost < best.cost):
+            return p
+    return best
+
+
+def path_cost_terms(ind: Individual, max_hop: float, cone_max: float = math.radians(45.0)) -> list[float]:
+    """Per-hop cost terms [m/s] of an evaluated individual (for tables and tests)."""
+    return [hop_cost(e, float(np.linalg.norm(b - a)), max_hop, cone_max)[0]
+            for e, a, b in zip(ind.edges, ind.nodes[:-1], ind.nodes[1:], strict=True)]

@@ -1,0 +1,676 @@
+"""Surface RRT of admissible ballistic hops (Kalita & Thangavelautham, Figure 4).
+
+The tree's vertices lie on the mesh; an edge is a ballistic hop solved by
+:func:`hopopt.hop.solve_hop` with a transfer time drawn from
+``tau ~ N(mu_tau, sigma_tau^2)`` (truncated to positive values), and it exists
+only when the hop is *admissible*: converged, launch speed below the local
+escape speed, launch and landing cone angles <= 45 deg from the local surface
+normal, and an arc that stays above the mesh (positive clearance).
+
+Two growth modes:
+
+* eager (``lazy=False``): every STEER step solves its hop before the vertex is
+  added (the brief's reading of Figure 4); a few ``tau`` draws are tried before
+  the sample is rejected. ``star=True`` adds RRT* parent choice and rewiring.
+* lazy (``lazy=True``, default of the planners): the tree is grown
+  geometrically (chords <= Delta), the candidate graph adds every node pair
+  within Delta, and only the edges on the current shortest path are solved;
+  an inadmissible edge is removed and the path re-planned (Lazy PRM, Bohlin &
+  Kavraki 2000). This costs about one hop solve per hop of the returned path
+  instead of one per tree vertex.
+
+Defaults for the transfer time (why): on flat ground with normal gravity g a
+hop of length d launched at elevation e above the chord takes
+``sqrt(2 d tan(e) / g)``; e = 45 deg is both the minimum-speed hop and the edge
+of the paper's 45 deg cone. On curved or sloped terrain the chord makes angles
+phi_0, phi_f with the local normals at its ends (90 deg on flat ground), and the
+cones hold when e >= max(phi_0, phi_f) - 45 deg. The mean transfer time is the
+flat-ground time at ``e = clip(max(phi_0, phi_f) - 45 deg + TOF_ELEVATION_MARGIN_DEG,
+30, 75) deg`` (55 deg on flat ground, about 1.2 sqrt(2 d / g)), and
+``sigma_tau = 0.15 mu_tau``. g is the normal component of gravity plus
+centrifugal acceleration at the launch point.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from ..geometry import local_normals
+from ..hop import arc_clearance, solve_hop
+
+log = logging.getLogger(__name__)
+
+#: elevation above the chord of the default mean hop, beyond the one that touches the 45 deg cones [deg]
+TOF_ELEVATION_MARGIN_DEG = 10.0
+#: sigma_tau / mu_tau
+TOF_REL_STD = 0.15
+#: draws of tau tried per edge before it is rejected
+TOF_TRIES = 3
+#: shortest tau relative to mu_tau (truncation of the normal draw)
+TOF_MIN_FRACTION = 0.3
+#: search-stage hop solver settings (the final plan is re-solved at the library defaults)
+SEARCH_RTOL = 1e-7
+SEARCH_TOL = 0.02
+#: STEER rejects new vertices closer than this fraction of Delta to their parent
+MIN_STEP_FRACTION = 0.2
+#: the paper's cone limit [rad]
+MAX_CONE = math.radians(45.0)
+
+
+def _key(p: np.ndarray) -> bytes:
+    return np.ascontiguousarray(p, dtype=float).tobytes()
+
+
+@dataclass
+class Edge:
+    """A hop attempted by the planner (a summary of a :class:`~hopopt.hop.HopResult`).
+
+    Attributes
+    ----------
+    r0, rf : (3,) float [m]
+    tof : float [s]
+    v0 : (3,) float [m/s] or None
+        Launch velocity (None when the solver raised).
+    success : bool
+        The shooting method converged.
+    message : str
+    escape_speed : float [m/s]
+    launch_angle, landing_angle : float [rad]
+    clearance : float [m]
+        NaN when not computed (the cheaper checks already failed).
+    gravity_evaluations : int
+    wall_time : float [s]
+    """
+
+    r0: np.ndarray
+    rf: np.ndarray
+    tof: float
+    v0: np.ndarray | None
+    success: bool
+    message: str
+    escape_speed: float = float("nan")
+    launch_angle: float = float("nan")
+    landing_angle: float = float("nan")
+    clearance: float = float("nan")
+    gravity_evaluations: int = 0
+    wall_time: float = 0.0
+    cone_max: float = math.radians(45.0)
+    clearance_min: float = 0.0
+
+    @property
+    def delta_v(self) -> float:
+        """|v0| [m/s] (inf when unsolved)."""
+        return float(np.linalg.norm(self.v0)) if self.v0 is not None else float("inf")
+
+    @property
+    def chord(self) -> float:
+        """|rf - r0| [m]."""
+        return float(np.linalg.norm(self.rf - self.r0))
+
+    @property
+    def violations(self) -> list[str]:
+        """Reasons the hop is not admissible (empty when it is)."""
+        if not self.success:
+            return [f"not converged: {self.message}"]
+        out = []
+        if not self.delta_v < self.escape_speed:
+            out.append(f"launch speed {self.delta_v:.4g} m/s >= escape speed {self.escape_speed:.4g} m/s")
+        for name, a in (("launch", self.launch_angle), ("landing", self.landing_angle)):
+            if not a <= self.cone_max:
+                out.append(f"{name} angle {math.degrees(a):.1f} deg > {math.degrees(self.cone_max):.1f} deg")
+        if not out and not self.clearance > self.clearance_min:
+            out.append(f"clearance {self.clearance:.3g} m <= {self.clearance_min:g} m")
+        return out
+
+    @property
+    def admissible(self) -> bool:
+        """Converged, below escape speed, both cones within ``cone_max`` and clear of the mesh."""
+        return not self.violations
+
+
+def solve_edge(body, r0, rf, tof, guess=None, *, rtol=SEARCH_RTOL, tol=SEARCH_TOL, cone_max=MAX_CONE,
+               clearance_min=0.0) -> Edge:
+    """Solve one hop on ``body`` and summarise it; clearance only when the cheaper checks pass."""
+    t0 = time.perf_counter()
+    try:
+        res = solve_hop(body, r0, rf, tof, on_failure="return", guess=guess, rtol=rtol, tol=tol, clearance=False,
+                        surface_tol=2.0)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return Edge(np.asarray(r0, float), np.asarray(rf, float), float(tof), None, False,
+                    f"{type(exc).__name__}: {exc}", wall_time=time.perf_counter() - t0, cone_max=cone_max,
+                    clearance_min=clearance_min)
+    e = Edge(res.r0, res.rf, float(tof), np.asarray(res.v0, float), bool(res.success), res.message,
+             float(res.escape_speed), float(res.launch_angle), float(res.landing_angle), float("nan"),
+             int(res.gravity_evaluations), 0.0, cone_max, clearance_min)
+    if e.success and e.delta_v < e.escape_speed and max(e.launch_angle, e.landing_angle) <= cone_max \
+            and res._traj is not None:
+        e.clearance = float(arc_clearance(body, res._traj, res.r0, res.rf))
+    e.wall_time = time.perf_counter() - t0
+    return e
+
+
+# ------------------------------------------------------------------ worker side (process pools)
+_WORKER_BODIES: dict = {}
+
+
+def _body_spec(body) -> tuple:
+    m = body.mesh
+    return (id(body), np.asarray(m.vertices), np.asarray(m.faces), body.density, body.rotation_period, body.name,
+            body.gravity.name)
+
+
+def _rebuild(spec):
+    token = spec[0]
+    b = _WORKER_BODIES.get(token)
+    if b is None:
+        import trimesh
+
+        from ..body import Body
+        _, v, f, rho, period, name, kind = spec
+        b = Body(trimesh.Trimesh(v, f, process=False), rho, period, name=name, validate=False)
+        if kind != "exact":
+            b = b.with_gravity(kind)
+        _WORKER_BODIES.clear()
+        _WORKER_BODIES[token] = b
+    return b
+
+
+def _solve_batch(spec, tasks, options):
+    body = _rebuild(spec)
+    return [solve_edge(body, r0, rf, tof, guess, **options) for r0, rf, tof, guess in tasks]
+
+
+class HopOracle:
+    """Solves, screens and caches the planner's hops on one (search) body.
+
+    Parameters
+    ----------
+    body : Body
+        Field and mesh the search uses (e.g. ``body.with_gravity("fast")`` or a decimated model).
+    tof_mean, tof_std : float [s], optional
+        Fixed ``mu_tau`` and ``sigma_tau``; default per edge from the local gravity (module docstring).
+    tof_tries : int
+        Draws of tau per edge before rejection.
+    cone_max_deg : float [deg]
+        Cone limit of the search (45 in the paper; lower it to leave a margin for a finer final mesh).
+    clearance_min : float [m]
+        Smallest admissible clearance of the search.
+    rtol, tol : float
+        Propagation tolerance and arrival miss [m] of search hops.
+    executor : concurrent.futures.Executor, optional
+        Process pool for :meth:`solve_many`; results do not depend on it.
+
+    Attributes
+    ----------
+    hops_solved, cache_hits, gravity_evaluations : int
+    solve_time : float [s]
+        Summed wall time of hop solves (in workers when parallel).
+    """
+
+    def __init__(self, body, *, tof_mean=None, tof_std=None, tof_tries: int = TOF_TRIES, cone_max_deg: float = 45.0,
+                 clearance_min: float = 0.0, rtol: float = SEARCH_RTOL, tol: float = SEARCH_TOL, executor=None):
+        self.body = body
+        self.tof_mean = None if tof_mean is None else float(tof_mean)
+        self.tof_std = None if tof_std is None else float(tof_std)
+        self.tof_tries = int(tof_tries)
+        self.options = dict(rtol=float(rtol), tol=float(tol), cone_max=math.radians(cone_max_deg),
+                            clearance_min=float(clearance_min))
+        self.executor = executor
+        self._cache: dict = {}
+        self._gn: dict = {}
+        self.hops_solved = 0
+        self.cache_hits = 0
+        self.gravity_evaluations = 0
+        self.solve_time = 0.0
+
+    # -------------------------------------------------------------- transfer times
+    def _local(self, r: np.ndarray) -> tuple[float, np.ndarray]:
+        k = _key(r)
+        out = self._gn.get(k)
+        if out is None:
+            b = self.body
+            n = local_normals(b.surface, np.asarray(r, float)[None], b.normal_radius)[0]
+            w = b.omega
+            a = b.acceleration(r) - np.cross(w, np.cross(w, r))
+            g = abs(float(a @ n)) or float(np.linalg.norm(a))
+            out = self._gn[k] = (g, n)
+        return out
+
+    def normal_gravity(self, r: np.ndarray) -> float:
+        """|normal component| of gravity + centrifugal acceleration at surface point ``r`` [m/s^2] (cached)."""
+        return self._local(r)[0]
+
+    def tof_params(self, r0, rf) -> tuple[float, float]:
+        """(mu_tau, sigma_tau) [s] for the hop r0 -> rf."""
+        if self.tof_mean is not None:
+            mu = self.tof_mean
+            return mu, (self.tof_std if self.tof_std is not None else TOF_REL_STD * mu)
+        r0 = np.asarray(r0, float)
+        rf = np.asarray(rf, float)
+        c = rf - r0
+        d = max(float(np.linalg.norm(c)), 1e-6)
+        u = c / d
+        g0, n0 = self._local(r0)
+        _, nf = self._local(rf)
+        phi = math.degrees(max(math.acos(np.clip(u @ n0, -1, 1)), math.acos(np.clip(-u @ nf, -1, 1))))
+        elev = min(max(phi - 45.0 + TOF_ELEVATION_MARGIN_DEG, 30.0), 75.0)
+        mu = math.sqrt(2.0 * d * math.tan(math.radians(elev)) / g0)
+        return mu, (self.tof_std if self.tof_std is not None else TOF_REL_STD * mu)
+
+    def sample_tof(self, rng, r0, rf) -> float:
+        """One draw of tau ~ N(mu, sigma^2), redrawn below TOF_MIN_FRACTION * mu [s]."""
+        mu, sd = self.tof_params(r0, rf)
+        for _ in range(20):
+            t = mu + sd * float(rng.standard_normal())
+            if t > TOF_MIN_FRACTION * mu:
+                return t
+        return mu
+
+    # -------------------------------------------------------------- solving
+    def cached(self, r0, rf, tof):
+        return self._cache.get((_key(r0), _key(rf), float(tof)))
+
+    def solve(self, r0, rf, tof, guess=None) -> Edge:
+        """Solve (or fetch) one hop; cached by (r0, rf, tof) bit patterns."""
+        k = (_key(r0), _key(rf), float(tof))
+        e = self._cache.get(k)
+        if e is not None:
+            self.cache_hits += 1
+            return e
+        e = solve_edge(self.body, r0, rf, tof, guess, **self.options)
+        self._store(k, e)
+        return e
+
+    def _store(self, k, e: Edge) -> None:
+        self._cache[k] = e
+        self.hops_solved += 1
+        self.gravity_evaluations += e.gravity_evaluations
+        self.solve_time += e.wall_time
+
+    def solve_many(self, tasks) -> list[Edge]:
+        """Solve a list of ``(r0, rf, tof, guess)`` (in a process pool when one is set); same results either way."""
+        tasks = list(tasks)
+        keys = [(_key(a), _key(b), float(t)) for a, b, t, _ in tasks]
+        todo, seen = [], set()
+        for k, t in zip(keys, tasks, strict=True):
+            if k not in self._cache and k not in seen:
+                seen.add(k)
+                todo.append((k, t))
+        if todo:
+            if self.executor is None or len(todo) == 1:
+                for k, (a, b, t, g) in todo:
+                    self._store(k, solve_edge(self.body, a, b, t, g, **self.options))
+            else:
+                spec = _body_spec(self.body)
+                chunk = max(1, math.ceil(len(todo) / (4 * getattr(self.executor, "_max_workers", 2))))
+                futs = [self.executor.submit(_solve_batch, spec, [t for _, t in todo[i:i + chunk]], self.options)
+                        for i in range(0, len(todo), chunk)]
+                out = [e for f in futs for e in f.result()]
+                for (k, _), e in zip(todo, out, strict=True):
+                    self._store(k, e)
+        self.cache_hits += len(tasks) - len(todo)
+        return [self._cache[k] for k in keys]
+
+    def connect(self, rng, r0, rf) -> tuple[Edge | None, Edge | None]:
+        """Try ``tof_tries`` draws of tau for r0 -> rf; (first admissible edge or None, last attempt)."""
+        last = None
+        guess = None
+        for _ in range(self.tof_tries):
+            tof = self.sample_tof(rng, r0, rf)
+            e = self.solve(r0, rf, tof, guess)
+            last = e
+            if e.admissible:
+                return e, e
+            if e.v0 is not None and e.success:
+                guess = e.v0
+        return None, last
+
+
+# ------------------------------------------------------------------ geometry
+def steer(body, r_near: np.ndarray, r_rand: np.ndarray, delta: float, *, min_step: float = 0.0):
+    """A surface point from ``r_near`` toward ``r_rand`` with chord <= ``delta`` [m] (None if too short).
+
+    The point ``r_near + min(|d|, delta) d/|d|`` is put back on the mesh
+    (closest point); if the projection lengthened the chord beyond ``delta``
+    the step is shortened and projected again.
+    """
+    d = r_rand - r_near
+    L = float(np.linalg.norm(d))
+    if L < 1e-9:
+        return None
+    step = min(L, delta)
+    q = None
+    for _ in range(4):
+        p = r_near + d * (step / L)
+        q = body.closest_point(p)[0]
+        c = float(np.linalg.norm(q - r_near))
+        if c <= delta:
+            break
+        step *= 0.97 * delta / c
+    else:
+        return None
+    if float(np.linalg.norm(q - r_near)) < min_step:
+        return None
+    return q
+
+
+class _Nearest:
+    """Nearest-vertex queries: a cKDTree over most vertices plus a linear scan of the newest ones."""
+
+    def __init__(self, first: np.ndarray, rebuild: int = 32):
+        self.pts = [np.asarray(first, float)]
+        self.rebuild = rebuild
+        self.tree = None
+        self.n_tree = 0
+
+    def add(self, p):
+        self.pts.append(np.asarray(p, float))
+        if len(self.pts) - self.n_tree > self.rebuild:
+            self.tree = cKDTree(np.asarray(self.pts))
+            self.n_tree = len(self.pts)
+
+    def query(self, p) -> int:
+        best_i, best_d = -1, np.inf
+        if self.tree is not None:
+            best_d, best_i = self.tree.query(p)
+        if self.n_tree < len(self.pts):
+            tail = np.asarray(self.pts[self.n_tree:])
+            dd = np.linalg.norm(tail - p, axis=1)
+            j = int(np.argmin(dd))
+            if dd[j] < best_d:
+                best_d, best_i = dd[j], self.n_tree + j
+        return int(best_i)
+
+    def within(self, p, radius) -> list[int]:
+        P = np.asarray(self.pts)
+        return np.nonzero(np.linalg.norm(P - p, axis=1) <= radius)[0].tolist()
+
+
+# ------------------------------------------------------------------ RRT
+@dataclass
+class RRTResult:
+    """A surface RRT and the shortest admissible path it holds.
+
+    Attributes
+    ----------
+    nodes : (m, 3) float [m]
+        Tree vertices (index 0: start; the goal is appended when reached).
+    parent : (m,) int
+        Tree parent of each vertex (-1 for the root).
+    path : (n+1, 3) float [m] or None
+        Start, intermediate vertices, goal.
+    edges : list of Edge
+        The path's hops.
+    success : bool
+    message : str
+    iterations : int
+        RRT iterations run.
+    edges_tried : int
+        Edge admissibility checks (each up to ``tof_tries`` hop solves).
+    weight : str
+    cost : float
+        Path weight: total Delta-v [m/s] or length [m].
+    wall_time : float [s]
+    """
+
+    nodes: np.ndarray
+    parent: np.ndarray
+    path: np.ndarray | None
+    edges: list
+    success: bool
+    message: str
+    iterations: int
+    edges_tried: int
+    weight: str
+    cost: float
+    wall_time: float
+    delta: float = float("nan")
+    tree_edges: list = field(default_factory=list)
+
+    @property
+    def tofs(self) -> np.ndarray:
+        """(n,) float [s] transfer times of the path's hops."""
+        return np.array([e.tof for e in self.edges])
+
+    @property
+    def total_delta_v(self) -> float:
+        """Sum of launch speeds [m/s]."""
+        return float(sum(e.delta_v for e in self.edges))
+
+
+def _edge_weight(e: Edge, weight: str) -> float:
+    return e.delta_v if weight == "delta_v" else e.chord
+
+
+def _shortest(n: int, wts: dict, src: int, dst: int):
+    if not wts:
+        return None
+    ij = np.array(list(wts.keys()), dtype=np.int64)
+    w = np.array(list(wts.values()), dtype=float)
+    G = csr_matrix((np.maximum(w, 1e-12), (ij[:, 0], ij[:, 1])), shape=(n, n))
+    dist, pred = dijkstra(G, directed=True, indices=src, return_predecessors=True)
+    if not np.isfinite(dist[dst]):
+        return None
+    path = [dst]
+    while path[-1] != src:
+        path.append(int(pred[path[-1]]))
+    return path[::-1], float(dist[dst])
+
+
+def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations: int = 300, goal_bias: float = 0.1,
+                lazy: bool = True, star: bool = False, weight: str = "delta_v", max_edge_checks: int | None = None,
+                stop_at_goal: bool = True, verify: bool = True) -> RRTResult:
+    """Grow a surface RRT from ``start`` and return the shortest admissible path to ``goal``.
+
+    Parameters
+    ----------
+    oracle : HopOracle
+        Hop solver and cache on the search body.
+    start, goal : (3,) float [m]
+        Surface points of the search body.
+    delta : float [m]
+        Hop range Delta (largest chord).
+    rng : numpy.random.Generator
+    iterations : int
+        RRT iterations K (random states drawn).
+    goal_bias : float
+        Probability that the random state is the goal.
+    lazy : bool
+        Geometric growth with lazy edge checks on the shortest path (see module docstring).
+    star : bool
+        RRT* parent choice and rewiring among vertices within Delta (eager mode only).
+    weight : {"delta_v", "chord"}
+        Edge weight of SHORTEST_PATH: hop launch speed [m/s] or chord [m]; in lazy mode
+        unverified edges carry the flat-ground lower bound sqrt(g_n d) of the launch speed.
+    max_edge_checks : int, optional
+        Budget of edge checks in lazy mode (default 4 x the path's hops + 20).
+    stop_at_goal : bool
+        Stop growing when the goal is connected (eager) or within Delta (lazy).
+    verify : bool
+        Lazy mode: check the path's edges (False returns the geometric path with
+        sampled transfer times, unsolved, for the EA to evaluate).
+    """
+    if weight not in ("delta_v", "chord"):
+        raise ValueError(f"weight={weight!r}: use 'delta_v' or 'chord'")
+    t0 = time.perf_counter()
+    body = oracle.body
+    start = np.asarray(start, float)
+    goal = np.asarray(goal, float)
+    nodes = [start]
+    parent = [-1]
+    nn = _Nearest(start)
+    rand = body.sample_surface(int(iterations), seed=int(rng.integers(2**63)))[0]
+    bias = rng.random(int(iterations)) < goal_bias
+    wts: dict = {}
+    edges: dict = {}
+    tried = 0
+    goal_links: dict = {}
+    cost = [0.0]
+    min_step = MIN_STEP_FRACTION * delta
+    k_done = 0
+    reached = False
+    for k in range(int(iterations)):
+        k_done = k + 1
+        r_rand = goal if bias[k] else rand[k]
+        i_near = nn.query(r_rand)
+        r_near = nodes[i_near]
+        r_new = steer(body, r_near, r_rand, delta, min_step=min_step)
+        if r_new is None:
+            continue
+        if float(np.linalg.norm(r_new - goal)) < min_step:
+            r_new = goal if float(np.linalg.norm(goal - r_near)) <= delta else r_new
+        if lazy:
+            j = len(nodes)
+            nodes.append(r_new)
+            parent.append(i_near)
+            nn.add(r_new)
+            if np.array_equal(r_new, goal):
+                reached = True
+            elif float(np.linalg.norm(r_new - goal)) <= delta:
+                reached = True
+            if reached and stop_at_goal:
+                break
+            continue
+        # eager: the hop must be admissible before the vertex exists
+        tried += 1
+        e, _ = oracle.connect(rng, r_near, r_new)
+        if e is None:
+            continue
+        best_parent, best_edge, best_cost = i_near, e, cost[i_near] + _edge_weight(e, weight)
+        near = []
+        if star:
+            near = [i for i in nn.within(r_new, delta) if i != i_near]
+            near = sorted(near, key=lambda i: cost[i])[:6]
+            for i in near:
+                if cost[i] >= best_cost:
+                    continue
+                tried += 1
+                ei, _ = oracle.connect(rng, nodes[i], r_new)
+                if ei is not None and cost[i] + _edge_weight(ei, weight) < best_cost:
+                    best_parent, best_edge, best_cost = i, ei, cost[i] + _edge_weight(ei, weight)
+        j = len(nodes)
+        nodes.append(r_new)
+        parent.append(best_parent)
+        cost.append(best_cost)
+        nn.add(r_new)
+        wts[(best_parent, j)] = _edge_weight(best_edge, weight)
+        edges[(best_parent, j)] = best_edge
+        if star:   # rewire: route neighbours through the new vertex when cheaper
+            for i in near:
+                if i == best_parent:
+                    continue
+                tried += 1
+                ei, _ = oracle.connect(rng, r_new, nodes[i])
+                if ei is not None:
+                    wts[(j, i)] = _edge_weight(ei, weight)
+                    edges[(j, i)] = ei
+                    if best_cost + wts[(j, i)] < cost[i]:
+                        parent[i] = j
+                        cost[i] = best_cost + wts[(j, i)]
+        if np.array_equal(r_new, goal):
+            goal_links[j] = None
+            reached = True
+        elif float(np.linalg.norm(r_new - goal)) <= delta:
+            tried += 1
+            eg, _ = oracle.connect(rng, r_new, goal)
+            if eg is not None:
+                goal_links[j] = eg
+                reached = True
+        if reached and stop_at_goal:
+            break
+    nodes_a = np.asarray(nodes)
+    parent_a = np.asarray(parent)
+    tree_edges = [(int(p), i) for i, p in enumerate(parent) if p >= 0]
+
+    def result(path_idx, path_edges, ok, msg, c):
+        path = None if path_idx is None else np.asarray([nodes_ext[i] for i in path_idx])
+        return RRTResult(nodes_a, parent_a, path, path_edges, ok, msg, k_done, tried, weight, c,
+                         time.perf_counter() - t0, float(delta), tree_edges)
+
+    if lazy:
+        return _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, max_edge_checks, verify, k_done, t0,
+                          tree_edges)
+    # eager: graph of every admissible edge found + goal links
+    nodes_ext = nodes + [goal]
+    g_idx = len(nodes)
+    for j, eg in goal_links.items():
+        if eg is None:        # the vertex is the goal itself
+            wts[(j, g_idx)] = 1e-12
+        else:
+            wts[(j, g_idx)] = _edge_weight(eg, weight)
+            edges[(j, g_idx)] = eg
+    sp = _shortest(len(nodes_ext), wts, 0, g_idx)
+    if sp is None:
+        msg = (f"no admissible path to the goal within {k_done} RRT iterations "
+               f"({len(nodes)} vertices, {tried} edge checks, Delta {delta:g} m)")
+        return result(None, [], False, msg, float("inf"))
+    path_idx, c = sp
+    if len(path_idx) >= 2 and np.array_equal(nodes_ext[path_idx[-2]], goal):
+        path_idx = path_idx[:-1]
+    path_edges = [edges[(a, b)] for a, b in zip(path_idx[:-1], path_idx[1:], strict=True)]
+    return result(path_idx, path_edges, True, f"path of {len(path_edges)} hops after {k_done} iterations", c)
+
+
+def _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, max_checks, verify, k_done, t0, tree_edges):
+    """Shortest admissible path in the candidate graph, checking edges lazily."""
+    pts = list(nodes)
+    if not any(np.array_equal(p, goal) for p in pts):
+        pts.append(goal)
+    P = np.asarray(pts)
+    n = len(P)
+    g_idx = next(i for i, p in enumerate(pts) if np.array_equal(p, goal))
+    pairs = cKDTree(P).query_pairs(delta, output_type="ndarray")
+    gn = np.array([oracle.normal_gravity(p) for p in P]) if weight == "delta_v" else None
+    wts: dict = {}
+    for a, b in pairs:
+        d = float(np.linalg.norm(P[a] - P[b]))
+        for i, j in ((int(a), int(b)), (int(b), int(a))):
+            wts[(i, j)] = math.sqrt(gn[i] * d) if gn is not None else d
+    proven: dict = {}
+    tried = 0
+
+    def res(path_idx, ok, msg):
+        path = None if path_idx is None else P[path_idx]
+        ed = [] if path_idx is None else [proven.get((a, b)) for a, b in zip(path_idx[:-1], path_idx[1:], strict=True)]
+        c = float(sum(_edge_weight(e, weight) for e in ed)) if ok and verify else float("nan")
+        return RRTResult(np.asarray(nodes), np.asarray(parent), path, ed if verify else [], ok, msg, k_done, tried,
+                         weight, c, time.perf_counter() - t0, float(delta), tree_edges)
+
+    sp = _shortest(n, wts, 0, g_idx)
+    if sp is None:
+        return res(None, False, f"the goal is not within Delta = {delta:g} m of the tree after {k_done} RRT "
+                                f"iterations ({len(nodes)} vertices)")
+    if not verify:
+        return res(sp[0], True, f"geometric path of {len(sp[0]) - 1} hops (unverified)")
+    budget = max_checks if max_checks is not None else 4 * (len(sp[0]) - 1) + 20
+    while True:
+        path_idx, _ = sp
+        bad = None
+        for a, b in zip(path_idx[:-1], path_idx[1:], strict=True):
+            if (a, b) in proven:
+                continue
+            if tried >= budget:
+                return res(None, False, f"edge-check budget of {budget} exhausted before an admissible path was "
+                                        f"proven ({len(nodes)} vertices, Delta {delta:g} m)")
+            tried += 1
+            e, _ = oracle.connect(rng, P[a], P[b])
+            if e is None:
+                bad = (a, b)
+                break
+            proven[(a, b)] = e
+            wts[(a, b)] = _edge_weight(e, weight)
+        if bad is None:
+            return res(path_idx, True, f"path of {len(path_idx) - 1} hops ({tried} edge checks, {k_done} iterations)")
+        del wts[bad]
+        sp = _shortest(n, wts, 0, g_idx)
+        if sp is None:
+            return res(None, False, f"no admissible path: every candidate route has an inadmissible hop "
+                                    f"({tried} edge checks, {len(nodes)} vertices, Delta {delta:g} m)")
