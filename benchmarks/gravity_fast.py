@@ -79,6 +79,7 @@ def main(argv=None):
     ap.add_argument("--leaf-size", type=int, default=DEFAULT_LEAF_SIZE)
     ap.add_argument("--eps", type=float, default=DEFAULT_EPS)
     ap.add_argument("--blocks", type=int, default=5, help="interleaved timing blocks")
+    ap.add_argument("--hops", type=int, default=4, help="solve_hop problems (full model only; 0 to skip)")
     a = ap.parse_args(argv)
 
     speed_rows, err_rows = [], []
@@ -127,6 +128,8 @@ def main(argv=None):
         speed_rows.append((res, nf, f"(build {build:.2f} s, {fast.n_nodes} nodes; exact reference "
                            f"{a.n} pts {ref_t:.1f} s)", None, None, None, None, None))
 
+    hop_rows = hop_benchmark(a) if a.hops and "full" in a.models.split(",") else []
+
     print(f"\nfast gravity: theta={a.theta} order={a.order} leaf_size={a.leaf_size} eps={a.eps} "
           f"seed={a.seed} cores={os.cpu_count()}")
     print("\nErrors vs exact (relative; T: Frobenius)")
@@ -147,6 +150,60 @@ def main(argv=None):
         tail = f" {cpu[0] * 1e6:9.1f} {cpu[1] * 1e6:8.2f} {cpu[0] / cpu[1]:7.1f}x" if cpu else ""
         print(f"{res:>6} {nf:>7} {label:>18} | {te * 1e6:9.1f} {te1 * 1e6:9.1f} {tf * 1e6:8.2f} | {sp:7.1f}x |"
               + tail)
+    if hop_rows:
+        print(f"\nTrajectories on the full model ({a.hops} arcs of 30 min from 1 cm up, DOP853 rtol 1e-10; "
+              f"{a.hops} hops of 1 h by solve_hop). CPU time [s] of this thread.")
+        print(f"{'field':>20} | {'arc CPU':>8} {'nfev':>6} {'end vs exact [m]':>16} | {'hop CPU':>8} {'ok':>3} "
+              f"{'Newton it':>9} {'miss on exact [m]':>17}")
+        ex = hop_rows[0][1]
+        for k, r in hop_rows:
+            hop = (f"{r['hop_cpu']:8.2f} {r['ok']:>3} {r['it']:>9} {r['hop_miss']:17.2e}" if k != "fast blend=0"
+                   else f"{'-':>8} {'-':>3} {'-':>9} {'-':>17}")
+            print(f"{k:>20} | {r['arc_cpu']:8.2f} {r['nfev']:>6} {r['miss']:16.2e} | {hop}   "
+                  f"(arcs {ex['arc_cpu'] / r['arc_cpu']:.1f}x" + (f", hops {ex['hop_cpu'] / r['hop_cpu']:.1f}x)"
+                                                             if r["hop_cpu"] else ")"))
+
+
+def hop_benchmark(a):
+    """30 min arcs (propagate) and 1 h hops (solve_hop, Newton with STM) on the full model: CPU time and steps."""
+    from hopopt.dynamics import propagate
+    from hopopt.hop import solve_hop
+
+    body = bodies.itokawa(resolution="full")
+    kw = dict(theta=a.theta, order=a.order, leaf_size=a.leaf_size, eps=a.eps)
+    fields = {"exact": body, "fast": body.with_gravity("fast", **kw),
+              "fast on_inside=fast": body.with_gravity("fast", on_inside="fast", **kw),
+              "fast blend=0": body.with_gravity("fast", blend=0.0, **kw)}
+    p, f = body.sample_surface(4 * a.hops, seed=a.seed + 21)
+    n = body.mesh.face_normals[f]
+    rows = {k: {"arc_cpu": 0.0, "nfev": 0, "miss": 0.0, "hop_cpu": 0.0, "it": 0, "ok": 0, "hop_miss": 0.0}
+            for k in fields}
+    ref_end = []
+    for i in tqdm(range(a.hops), desc="arcs", leave=False):
+        r0, v0 = p[i] + n[i] * 0.01, n[i] * 0.05 + np.cross([0.0, 0.0, 1.0], n[i]) * 0.02
+        for k, b in fields.items():
+            t = time.thread_time()
+            tr = propagate(b, r0, v0, 1800.0)
+            rows[k]["arc_cpu"] += time.thread_time() - t
+            rows[k]["nfev"] += tr.nfev
+            if k == "exact":
+                ref_end.append(tr.states[-1, :3])
+            rows[k]["miss"] = max(rows[k]["miss"], float(np.linalg.norm(tr.states[-1, :3] - ref_end[-1])))
+    pairs = [(2 * a.hops + 2 * i, 2 * a.hops + 2 * i + 1) for i in range(a.hops)]
+    for i, j in tqdm(pairs, desc="hops", leave=False):
+        for k, b in fields.items():
+            if k == "fast blend=0":
+                continue
+            t = time.thread_time()
+            h = solve_hop(b, p[i], p[j], 3600.0, on_failure="return")
+            rows[k]["hop_cpu"] += time.thread_time() - t
+            rows[k]["it"] += h.iterations
+            rows[k]["ok"] += bool(h.success)
+            if h.success:
+                # the fast solution's launch velocity flown on the exact field
+                tr = propagate(body, p[i], h.v0, 3600.0)
+                rows[k]["hop_miss"] = max(rows[k]["hop_miss"], float(np.linalg.norm(tr.states[-1, :3] - p[j])))
+    return [(k, r) for k, r in rows.items()]
 
 
 class _Stack:

@@ -203,6 +203,7 @@ def test_copy_and_pickle(fast_4k):
     import pickle
 
     m = fast_4k.gravity
+    assert m.exact is not None  # the fallback model (holds a ctypes library) must not block copying
     r = np.array([[350.0, 40.0, 20.0]])
     want = m.evaluate(r, True)
     for other in (copy.deepcopy(m), pickle.loads(pickle.dumps(m))):
@@ -313,3 +314,17 @@ def test_bad_shape_raises(fast_4k):
 def test_bad_options_raise(itokawa_1k, kw, msg):
     with pytest.raises(ValueError, match=msg):
         FastGravity(itokawa_1k, **kw)
+
+
+def test_no_compiler_is_a_clear_error(itokawa_1k, monkeypatch):
+    from hopopt.gravity import fast as fast_mod
+
+    monkeypatch.setenv("HOPOPT_NO_COMPILE", "1")
+    fast_mod._load.cache_clear()
+    try:
+        with pytest.raises(RuntimeError, match="C compiler"):
+            FastGravity(itokawa_1k)
+    finally:
+        monkeypatch.delenv("HOPOPT_NO_COMPILE")
+        fast_mod._load.cache_clear()
+    assert FastGravity(itokawa_1k).name == "fast"

@@ -270,7 +270,6 @@ class FastGravity(GravityModel):
             raise RuntimeError("the fast gravity field needs a C compiler (none found, or HOPOPT_NO_COMPILE set); "
                                "use body.with_gravity('exact') instead")
         t0 = time.perf_counter()
-        self.body = body
         self.theta, self.order, self.leaf_size, self.on_inside = theta, int(order), int(leaf_size), on_inside
         self.eps = eps
         self.surface_tol = surface_tol
@@ -279,6 +278,7 @@ class FastGravity(GravityModel):
         self.grho = _config.G * self.density
         V = np.ascontiguousarray(body.mesh.vertices, dtype=np.float64)
         F = np.ascontiguousarray(body.mesh.faces, dtype=np.int64)
+        self._V, self._F = V, F  # kept for the exact fallback (the model holds no reference to the body)
         rec = _facet_records(V, F)
         cent = rec[:, 0:9].reshape(-1, 3, 3).mean(1)
         order_, start, end, left, right, depth = _split(cent, self.leaf_size)
@@ -315,6 +315,7 @@ class FastGravity(GravityModel):
         state = self.__dict__.copy()
         for k in ("_lib", "_call", "_p_nodes", "_p_facets", "_p_ctl", "_p_stats"):
             state.pop(k, None)
+        state["_exact"] = None  # rebuilt on first use
         return state
 
     def __setstate__(self, state):
@@ -329,7 +330,7 @@ class FastGravity(GravityModel):
         """The exact polyhedral field of the same body (built on first use)."""
         if self._exact is None:
             from .polyhedral import PolyhedralGravity
-            self._exact = PolyhedralGravity(self.body.mesh.vertices, self.body.mesh.faces, self.density)
+            self._exact = PolyhedralGravity(self._V, self._F, self.density)
         return self._exact
 
     @property
