@@ -1,0 +1,698 @@
+"""Refinement of a seed multi-hop path: all hops in one multiple-shooting NLP (CasADi + Ipopt).
+
+A seed path (from :mod:`hopopt.planning.rrt` or :mod:`hopopt.planning.evolution`)
+is a list of surface nodes r_0 .. r_H and times of flight tau_1 .. tau_H. The
+paper (Kalita & Thangavelautham, "Motion planning", Eqs. 9-10) minimises the
+summed launch speed sum |v0_i| subject to the hop constraints: launch and
+landing inside a 45 deg cone about the local surface normal, launch below the
+escape speed, and (here) a chord of at most ``max_hop`` and a clearance above
+the terrain. :func:`refine_ipopt` solves that problem for all hops at once:
+
+* per hop the launch velocity v0_i and tau_i are variables, and the arc is
+  cut into ``n_intervals`` shooting intervals (states at the interval nodes
+  are variables, continuity constraints join them); every interval is
+  integrated by a fixed-step RK4 written in CasADi (or ``cvodes``), with the
+  gravity entering through ``body.gravity_function()`` (analytic tensor as its
+  Jacobian; Hessian by L-BFGS);
+* intermediate nodes move in the tangent plane of their current facet; after
+  each solve they are projected back onto the mesh, the facet (plane, normal)
+  is handed over, and the NLP is solved again from the previous solution, until
+  the projection distance is below ``surface_tol``; first and last node and
+  the waypoints are fixed;
+* cones in smooth form (v.n)^2 >= cos^2(theta) |v|^2 with v.n >= 0; escape
+  |v0|^2 <= 2 U(r0); chord |r_{i+1} - r_i|^2 <= max_hop^2; clearance: interior
+  interval nodes above the tangent plane of their closest facet by
+  ``clearance_min``; objective sum sqrt(|v0|^2 + eps^2);
+* variables are scaled (positions by the body radius, speeds by the circular
+  speed, times by the seed's median tof);
+* finally every hop is re-solved with :func:`hopopt.hop.solve_hop` on the exact
+  field from the refined v0, so the returned hops are verified HopResults.
+
+:func:`hopopt.planning.scp.refine_scp` solves the same problem by successive
+convexification (cvxpy) and returns the same :class:`RefineResult`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..dynamics import propagate
+from ..geometry import local_normals
+from ..hop import HopError, solve_hop
+
+log = logging.getLogger(__name__)
+
+OBJECTIVES = ("sum_speed", "sum_speed_squared")
+INTEGRATORS = ("rk4", "cvodes")
+
+
+@dataclass
+class Violation:
+    """A constraint the solution breaks.
+
+    Attributes
+    ----------
+    name : str
+        Constraint family: "continuity", "arrival", "launch_cone", "landing_cone",
+        "escape", "max_hop", "clearance", "surface", "hop_solve".
+    hop : int or None
+        Hop index (0-based) or node index for "surface"; None if global.
+    amount : float
+        By how much, in ``unit``.
+    unit : str
+    message : str
+    """
+
+    name: str
+    hop: int | None
+    amount: float
+    unit: str
+    message: str
+
+
+@dataclass
+class RefineResult:
+    """A refined multi-hop path, body frame, SI units.
+
+    Attributes
+    ----------
+    nodes : (H+1, 3) float [m]
+        Surface nodes (on the mesh).
+    tofs : (H,) float [s]
+    v0s : (H, 3) float [m/s]
+        Launch velocities relative to the surface (the polished ones when
+        ``hops`` is not empty).
+    hops : list of HopResult
+        Each hop re-solved by :func:`~hopopt.hop.solve_hop` (empty without polish).
+    total_dv : float [m/s]
+        sum |v0_i|.
+    success : bool
+        The optimiser converged, the path is feasible and every polished hop
+        converged and is admissible.
+    message : str
+    iterations : int
+        Optimiser iterations over all outer (surface hand-over) passes.
+    stats : dict
+        Solver statistics: ``status``, ``objective``, ``outer_iterations``,
+        ``solver_time`` [s], ``seed_dv`` [m/s], per-pass lists, ...
+    violations : list of Violation
+    wall_time : float [s]
+    """
+
+    nodes: np.ndarray
+    tofs: np.ndarray
+    v0s: np.ndarray
+    hops: list
+    total_dv: float
+    success: bool
+    message: str
+    iterations: int
+    stats: dict = field(default_factory=dict)
+    violations: list = field(default_factory=list)
+    wall_time: float = 0.0
+
+    @property
+    def n_hops(self) -> int:
+        return len(self.tofs)
+
+
+# ---------------------------------------------------------------------- shared helpers
+def _plane_basis(n: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal tangent vectors of the plane with unit normal ``n``."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t1 = a - (a @ n) * n
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2])
+
+
+@dataclass
+class _Path:
+    nodes: np.ndarray  # (H+1, 3) on the mesh
+    tofs: np.ndarray  # (H,)
+    v0s: np.ndarray  # (H, 3)
+    fixed: np.ndarray  # (H+1,) bool
+    normals: np.ndarray  # (H+1, 3) cone normals
+    user_normals: bool
+    facets: np.ndarray  # (H+1,) facet of each node
+    seed_dv: float
+
+
+def _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol) -> _Path:
+    """Validate a seed path and fill in missing launch velocities."""
+    P = np.asarray(nodes, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 2:
+        raise ValueError(f"nodes must be an (H+1, 3) array of surface points [m] with H >= 1, "
+                         f"got shape {np.shape(nodes)}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("nodes hold non-finite coordinates; pass finite surface points [m]")
+    H = len(P) - 1
+    T = np.atleast_1d(np.asarray(tofs, dtype=float))
+    if T.shape != (H,):
+        raise ValueError(f"tofs must have one entry per hop, shape ({H},), got shape {T.shape}")
+    if not np.all(np.isfinite(T)) or np.any(T <= 0):
+        raise ValueError(f"tofs must be finite and > 0 [s], got {T.tolist()}")
+    fixed = np.zeros(H + 1, dtype=bool)
+    if waypoint_mask is not None:
+        m = np.asarray(waypoint_mask, dtype=bool)
+        if m.shape != (H + 1,):
+            raise ValueError(f"waypoint_mask must be ({H + 1},) bool (one per node), got shape {m.shape}")
+        fixed |= m
+    fixed[0] = fixed[-1] = True
+    q, d, f = body.surface.closest(P)
+    far = d > surface_tol
+    if far.any():
+        i = int(np.argmax(d))
+        raise ValueError(f"nodes[{i}]={P[i].round(3).tolist()} is {d[i]:.3g} m off the surface "
+                         f"(surface_tol={surface_tol:g} m): pass surface points, e.g. body.closest_point(nodes)[0]")
+    P = np.where(fixed[:, None], P, q)
+    if normals is None:
+        N = local_normals(body.surface, P, body.normal_radius)
+        user_normals = False
+    else:
+        N = np.asarray(normals, dtype=float)
+        if N.shape != (H + 1, 3):
+            raise ValueError(f"normals must be ({H + 1}, 3) unit vectors, got shape {N.shape}")
+        N = N / np.linalg.norm(N, axis=1, keepdims=True)
+        user_normals = True
+    if v0 is None:
+        V = np.empty((H, 3))
+        for i in range(H):
+            h = solve_hop(body, P[i], P[i + 1], T[i], on_failure="return", clearance=False,
+                          surface_tol=max(surface_tol, 1.0))
+            V[i] = h.v0
+    else:
+        V = np.asarray(v0, dtype=float)
+        if V.shape != (H, 3) or not np.all(np.isfinite(V)):
+            raise ValueError(f"v0 must be finite, shape ({H}, 3) [m/s], got shape {np.shape(v0)}")
+    return _Path(P, T, V.copy(), fixed, N, user_normals, np.asarray(f), float(np.linalg.norm(V, axis=1).sum()))
+
+
+def _check_common(max_cone_deg, objective, max_hop, clearance_min):
+    if not (0.0 < float(max_cone_deg) < 90.0):
+        raise ValueError(f"max_cone_deg must be in (0, 90) [deg], got {max_cone_deg!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective={objective!r}: use one of {OBJECTIVES}")
+    if max_hop is not None and not float(max_hop) > 0:
+        raise ValueError(f"max_hop must be > 0 [m] or None, got {max_hop!r}")
+    if not np.isfinite(clearance_min):
+        raise ValueError(f"clearance_min must be finite [m], got {clearance_min!r}")
+
+
+def _polish_body(body, polish):
+    if polish is True:
+        return body.exact
+    if polish is False or polish is None:
+        return None
+    if hasattr(polish, "gravity") and hasattr(polish, "mesh"):
+        return polish
+    raise ValueError(f"polish must be True (exact field), False, or a Body, got {type(polish).__name__}")
+
+
+def _polish(pbody, nodes, tofs, v0s, tol):
+    """Re-solve every hop on ``pbody`` from the refined launch velocities."""
+    hops, viol = [], []
+    for i in range(len(tofs)):
+        try:
+            h = solve_hop(pbody, nodes[i], nodes[i + 1], tofs[i], guess=v0s[i], tol=tol, on_failure="return",
+                          surface_tol=1.0)
+        except (HopError, ValueError) as exc:  # pragma: no cover - solve_hop returns with on_failure="return"
+            viol.append(Violation("hop_solve", i, float("nan"), "", str(exc)))
+            continue
+        hops.append(h)
+        if not h.success:
+            viol.append(Violation("hop_solve", i, h.miss, "m", f"hop {i}: {h.message}"))
+    return hops, viol
+
+
+def _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape):
+    """Constraint check of verified hops (angles from solve_hop's local normals)."""
+    out = []
+    for i, h in enumerate(hops):
+        for name, ang in (("launch_cone", h.launch_angle), ("landing_cone", h.landing_angle)):
+            ex = np.rad2deg(ang) - max_cone_deg
+            if ex > angle_tol_deg:
+                out.append(Violation(name, i, float(ex), "deg",
+                                     f"hop {i}: {name.replace('_', ' ')} {np.rad2deg(ang):.2f} deg > {max_cone_deg:g} deg"))
+        if escape and h.delta_v > h.escape_speed:
+            out.append(Violation("escape", i, float(h.delta_v - h.escape_speed), "m/s",
+                                 f"hop {i}: |v0| {h.delta_v:.4g} m/s > escape speed {h.escape_speed:.4g} m/s"))
+        if max_hop is not None:
+            c = float(np.linalg.norm(h.rf - h.r0))
+            if c > max_hop * (1 + 1e-6):
+                out.append(Violation("max_hop", i, c - max_hop, "m", f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m"))
+        if np.isfinite(h.clearance) and h.clearance < min(clearance_min, 0.0) - 1e-3:
+            out.append(Violation("clearance", i, float(-h.clearance), "m",
+                                 f"hop {i}: arc passes {-h.clearance:.3g} m below the surface"))
+    return out
+
+
+def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
+            solver_ok, solver_msg, iterations, stats, violations, angle_tol_deg):
+    hops = []
+    if pbody is not None:
+        hops, pv = _polish(pbody, path_nodes, tofs, v0s, polish_tol)
+        violations = violations + pv
+        if len(hops) == len(tofs):
+            v0s = np.stack([h.v0 for h in hops])
+        violations += _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape)
+    total = float(np.linalg.norm(v0s, axis=1).sum())
+    success = bool(solver_ok and not violations)
+    if success:
+        message = f"{solver_msg}; total dv {total:.5g} m/s (seed {stats.get('seed_dv', float('nan')):.5g} m/s)"
+    else:
+        worst = "; ".join(v.message for v in violations[:4])
+        message = f"{solver_msg}" + (f"; violated: {worst}" if violations else "")
+    return RefineResult(nodes=path_nodes, tofs=np.asarray(tofs, float), v0s=np.asarray(v0s, float), hops=hops,
+                        total_dv=total, success=success, message=message, iterations=int(iterations), stats=stats,
+                        violations=violations, wall_time=time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------- CasADi transcription
+class _BatchGravity:
+    """CasADi callback g(R) for many points at once: R (3, n) [m] -> g (3, n) [m/s^2].
+
+    One numeric evaluation of ``model`` per call for all n points (the RK4
+    stages of every shooting interval together), with the analytic tensors as
+    its block-diagonal Jacobian. ``body.gravity_function()`` wraps one point
+    per call; the ~200 us CasADi/Python glue per call made the per-point
+    version 40x slower here (see benchmarks/refine.py).
+    """
+
+    def __init__(self, model, n: int):
+        import casadi as ca
+
+        keep: list = []
+        self.keep = keep
+
+        class Jac(ca.Callback):
+            def __init__(self, name, opts):
+                ca.Callback.__init__(self)
+                keep.append(self)
+                rows = np.repeat(np.arange(3 * n).reshape(n, 3), 3, axis=0).reshape(-1)
+                cols = np.repeat(np.arange(3 * n), 3)
+                self._sp = ca.Sparsity.triplet(3 * n, 3 * n, rows.tolist(), cols.tolist())
+                self.construct(name, opts)
+
+            def get_n_in(self):
+                return 2
+
+            def get_n_out(self):
+                return 1
+
+            def get_sparsity_in(self, i):
+                return ca.Sparsity.dense(3, n) if i == 0 else ca.Sparsity(3, n)
+
+            def get_sparsity_out(self, i):
+                return self._sp
+
+            def eval(self, arg):
+                r = np.asarray(arg[0]).T.copy()
+                T = model.evaluate(r, True).gradient
+                return [ca.DM(self._sp, T.reshape(-1))]
+
+        class Field(ca.Callback):
+            def __init__(self, name, opts):
+                ca.Callback.__init__(self)
+                keep.append(self)
+                self.construct(name, opts)
+
+            def get_n_in(self):
+                return 1
+
+            def get_n_out(self):
+                return 1
+
+            def get_sparsity_in(self, i):
+                return ca.Sparsity.dense(3, n)
+
+            def get_sparsity_out(self, i):
+                return ca.Sparsity.dense(3, n)
+
+            def eval(self, arg):
+                r = np.asarray(arg[0]).T.copy()
+                if not np.all(np.isfinite(r)):
+                    raise ValueError("non-finite point in the gravity callback")
+                return [ca.DM(model.evaluate(r, False).acceleration.T)]
+
+            def has_jacobian(self):
+                return True
+
+            def get_jacobian(self, name, inames, onames, opts):
+                opts = dict(opts)
+                opts["enable_fd"] = True
+                return Jac(name, opts)
+
+        self.fn = Field("batch_gravity", {})
+
+
+def _rk4_function(body, n: int, n_sub: int):
+    """CasADi Function (X (6, n), dt (1, n)) -> X(dt): n shooting intervals at once, RK4."""
+    import casadi as ca
+
+    bg = _BatchGravity(body.gravity, n)
+    w = float(body.spin_rate)
+    X = ca.MX.sym("X", 6, n)
+    dt = ca.MX.sym("dt", 1, n)
+
+    def f(Y):
+        r, v = Y[:3, :], Y[3:, :]
+        g = bg.fn(r)
+        a = ca.vertcat(g[0, :] + 2 * w * v[1, :] + w * w * r[0, :], g[1, :] - 2 * w * v[0, :] + w * w * r[1, :],
+                       g[2, :])
+        return ca.vertcat(v, a)
+
+    h = ca.repmat(dt / n_sub, 6, 1)
+    Y = X
+    for _ in range(n_sub):
+        k1 = f(Y)
+        k2 = f(Y + 0.5 * h * k1)
+        k3 = f(Y + 0.5 * h * k2)
+        k4 = f(Y + h * k3)
+        Y = Y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    fn = ca.Function("hop_intervals_rk4", [X, dt], [Y], ["x", "dt"], ["xf"])
+    return fn, bg
+
+
+def _cvodes_function(body, n: int):
+    """Same signature with CVODES per interval (gravity via body.gravity_function())."""
+    import casadi as ca
+
+    grav = body.gravity_function("callback")
+    w = float(body.spin_rate)
+    s = ca.MX.sym("s", 6)
+    p = ca.MX.sym("p")
+    r, v = s[:3], s[3:]
+    g = grav(r)[1]
+    a = ca.vertcat(g[0] + 2 * w * v[1] + w * w * r[0], g[1] - 2 * w * v[0] + w * w * r[1], g[2])
+    integ = ca.integrator("hop_cvodes", "cvodes", {"x": s, "p": p, "ode": p * ca.vertcat(v, a)}, 0.0, 1.0,
+                          {"reltol": 1e-10, "abstol": 1e-10 * float(body.radius)})
+    x = ca.MX.sym("x", 6)
+    dt = ca.MX.sym("dt")
+    one = ca.Function("hop_interval_cvodes", [x, dt], [integ(x0=x, p=dt)["xf"]], ["x", "dt"], ["xf"])
+    return one.map(n), integ
+
+
+def _interval_function(body, integrator: str, n: int, n_sub: int):
+    if integrator == "rk4":
+        return _rk4_function(body, n, n_sub)
+    return _cvodes_function(body, n)
+
+
+def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float | None = None,
+                 n_intervals: int = 12, max_cone_deg: float = 45.0, escape: bool = True,
+                 clearance_min: float = 0.0, objective: str = "sum_speed", ipopt_options: dict | None = None,
+                 polish=True, integrator: str = "rk4", n_substeps: int = 4, free_tof: bool = True,
+                 tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int = 10,
+                 polish_tol: float = 1e-3, speed_eps: float | None = None, angle_tol_deg: float = 0.1,
+                 max_iter: int = 500, node_step: float | None = None) -> RefineResult:
+    """Optimise a seed multi-hop path with multiple shooting and Ipopt (all hops in one NLP).
+
+    Parameters
+    ----------
+    body : Body
+        Its field (``body.gravity``: exact, fast or point mass) is the one the
+        NLP integrates.
+    nodes : (H+1, 3) float [m]
+        Seed path on the surface (within ``surface_tol`` of the mesh for the
+        free nodes; fixed nodes within 1 m).
+    tofs : (H,) float [s]
+        Seed times of flight.
+    v0 : (H, 3) float [m/s], optional
+        Seed launch velocities; default: :func:`solve_hop` on the seed.
+    waypoint_mask : (H+1,) bool, optional
+        True for nodes that must stay where they are (first and last always).
+    max_hop : float [m], optional
+        Largest chord |r_{i+1} - r_i|.
+    n_intervals : int
+        Shooting intervals per hop.
+    max_cone_deg : float [deg]
+        Launch and landing cone half-angle about the local normal.
+    escape : bool
+        Enforce |v0|^2 <= 2 U(r0).
+    clearance_min : float [m]
+        Interior interval nodes at least this far above the tangent plane of
+        their closest facet.
+    objective : {"sum_speed", "sum_speed_squared"}
+        sum sqrt(|v0|^2 + eps^2) or sum |v0|^2.
+    ipopt_options : dict, optional
+        Passed to Ipopt (``{"tol": 1e-10}`` etc.); prefix-free Ipopt names.
+    polish : bool or Body
+        True: re-solve every hop with :func:`solve_hop` on ``body.exact``;
+        a Body: on that body's field; False: no polish (``hops`` empty).
+    integrator : {"rk4", "cvodes"}
+        Fixed-step RK4 with ``n_substeps`` steps per interval, or CVODES.
+    free_tof : bool
+        Optimise the times of flight (else fixed at ``tofs``).
+    tof_bounds : (2,) float [s], optional
+        Bounds on every tof; default (seed / 20, seed * 20) per hop.
+    normals : (H+1, 3) float, optional
+        Cone normals at the nodes (fixed); default: area-weighted local
+        normals (as in :class:`HopResult`), updated when a node moves.
+    surface_tol : float [m]
+        Projection distance of the free nodes that ends the facet hand-over.
+    max_outer : int
+        Largest number of NLP solves (surface hand-over passes).
+    node_step : float [m], optional
+        Largest move of a free node per pass (a box in its tangent plane);
+        default a quarter of the median seed chord.
+    polish_tol : float [m]
+        Arrival miss of the polished hops.
+    speed_eps : float [m/s], optional
+        Smoothing of |v0|; default 1e-4 times the circular speed.
+    angle_tol_deg : float [deg]
+        Cone excess of polished hops tolerated before it is reported.
+    max_iter : int
+        Ipopt iterations per pass.
+
+    Returns
+    -------
+    RefineResult
+        ``stats`` has ``status`` (Ipopt return status of the last pass),
+        ``objective``, ``solver_time`` [s], ``outer_iterations``, ``passes``
+        (per-pass iterations, status, projection distance), ``seed_dv``.
+    """
+    import casadi as ca
+
+    t0 = time.perf_counter()
+    _check_common(max_cone_deg, objective, max_hop, clearance_min)
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator={integrator!r}: use one of {INTEGRATORS}")
+    M = int(n_intervals)
+    if M < 1:
+        raise ValueError(f"n_intervals must be >= 1, got {n_intervals!r}")
+    path = _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol)
+    pbody = _polish_body(body, polish)
+    H = len(path.tofs)
+    Ls = float(body.radius)
+    Vs = float(np.sqrt(body.gm / body.radius))
+    Ts = float(np.median(path.tofs))
+    eps = (1e-4 * Vs) if speed_eps is None else float(speed_eps)
+    cth2 = np.cos(np.deg2rad(max_cone_deg)) ** 2
+    F, _keep = _interval_function(body, integrator, H * M, int(n_substeps))
+    if tof_bounds is None:
+        tlo, thi = path.tofs / 20.0, path.tofs * 20.0
+    else:
+        lo, hi = (float(x) for x in tof_bounds)
+        if not (0 < lo < hi):
+            raise ValueError(f"tof_bounds must be (low, high) with 0 < low < high [s], got {tof_bounds!r}")
+        tlo, thi = np.full(H, lo), np.full(H, hi)
+    if not free_tof:
+        tlo, thi = path.tofs.copy(), path.tofs.copy()
+
+    # initial guess: the seed arcs at the interval nodes
+    P = path.nodes.copy()
+    tau = np.clip(path.tofs.copy(), tlo, thi)
+    V0 = path.v0s.copy()
+    Xg = np.empty((H, M + 1, 6))
+    for i in range(H):
+        tr = propagate(body, P[i], V0[i], tau[i], rtol=1e-9)
+        Xg[i] = tr.state_at(np.linspace(0, tau[i], M + 1))
+    Nn = path.normals.copy()
+    facet = path.facets.copy()
+    free = np.nonzero(~path.fixed)[0]
+    if node_step is None:
+        step = 0.25 * float(np.median(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+    else:
+        step = float(node_step)
+    step = max(step, 1e-6 * Ls)
+    passes, total_iter, solver_time = [], 0, 0.0
+    opts = {"print_level": 0, "hessian_approximation": "limited-memory", "tol": 1e-9,
+            "acceptable_tol": 1e-6, "max_iter": int(max_iter), "mu_strategy": "adaptive",
+            "limited_memory_max_history": 20}
+    if ipopt_options:
+        opts.update(ipopt_options)
+    status, obj_val, solver_ok, viol = "not run", float("nan"), False, []
+    for outer in range(max(1, int(max_outer))):
+        opti = ca.Opti()
+        # nodes: fixed, or in the tangent plane of their facet
+        node_expr = []
+        ab = {}
+        for j in range(H + 1):
+            if path.fixed[j]:
+                node_expr.append(ca.DM(P[j]))
+            else:
+                ab[j] = opti.variable(2)
+                opti.set_initial(ab[j], 0.0)
+                opti.subject_to(opti.bounded(-step / Ls, ab[j], step / Ls))
+                basis = _plane_basis(body.mesh.face_normals[facet[j]])
+                node_expr.append(ca.DM(P[j]) + Ls * (ca.DM(basis.T) @ ab[j]))
+        Vh = opti.variable(3, H)  # v0 / Vs
+        Th = opti.variable(1, H)  # tau / Ts
+        Xh = opti.variable(6, H * (M - 1)) if M > 1 else None  # interior states, scaled
+        opti.set_initial(Vh, (V0 / Vs).T)
+        opti.set_initial(Th, tau[None] / Ts)
+        sc = ca.DM(np.r_[np.full(3, Ls), np.full(3, Vs)])
+        starts, dts = [], []
+        for i in range(H):
+            starts.append(ca.vertcat(node_expr[i], Vs * Vh[:, i]))
+            for k in range(1, M):
+                col = Xh[:, i * (M - 1) + k - 1]
+                starts.append(col * sc)
+            dts += [Ts * Th[0, i] / M] * M
+        if Xh is not None:
+            opti.set_initial(Xh, np.concatenate([(Xg[i, 1:M] / np.r_[np.full(3, Ls), np.full(3, Vs)]) for i in range(H)]).T)
+        S = ca.horzcat(*starts)
+        E = F(S, ca.horzcat(*dts))
+        groups = {}  # name -> (expression, per-hop index array, kind, scale, unit)
+        defect_cols, arrive = [], []
+        for i in range(H):
+            for k in range(M - 1):
+                defect_cols.append((E[:, i * M + k] - starts[i * M + k + 1]) / sc)
+            arrive.append((E[:3, i * M + M - 1] - node_expr[i + 1]) / Ls)
+        if defect_cols:
+            dc = ca.horzcat(*defect_cols)
+            opti.subject_to(ca.vec(dc) == 0)
+            groups["continuity"] = (dc, np.repeat(np.arange(H), M - 1), "eq", Ls, "m")
+        ar = ca.horzcat(*arrive)
+        opti.subject_to(ca.vec(ar) == 0)
+        groups["arrival"] = (ar, np.arange(H), "eq", Ls, "m")
+        # cones (scaled speeds)
+        lc, lp, dcn, dp = [], [], [], []
+        for i in range(H):
+            v = Vh[:, i]
+            n0 = ca.DM(Nn[i])
+            vn = ca.dot(v, n0)
+            lc.append(vn * vn - cth2 * ca.dot(v, v))
+            lp.append(vn)
+            vf = -E[3:, i * M + M - 1] / Vs
+            nf = ca.DM(Nn[i + 1])
+            vfn = ca.dot(vf, nf)
+            dcn.append(vfn * vfn - cth2 * ca.dot(vf, vf))
+            dp.append(vfn)
+        for name, c, p in (("launch_cone", lc, lp), ("landing_cone", dcn, dp)):
+            cc, pp = ca.vertcat(*c), ca.vertcat(*p)
+            opti.subject_to(cc >= 0)
+            opti.subject_to(pp >= 0)
+            groups[name] = (cc, np.arange(H), "ge", Vs**2, "m^2/s^2")
+        if escape:
+            grav = body.gravity_function("callback")
+            ec = ca.vertcat(*[2 * grav(node_expr[i])[0] / Vs**2 - ca.dot(Vh[:, i], Vh[:, i]) for i in range(H)])
+            opti.subject_to(ec >= 0)
+            groups["escape"] = (ec, np.arange(H), "ge", Vs**2, "m^2/s^2")
+        if max_hop is not None:
+            mh = ca.vertcat(*[(max_hop**2 - ca.sumsqr(node_expr[i + 1] - node_expr[i])) / Ls**2 for i in range(H)])
+            opti.subject_to(mh >= 0)
+            groups["max_hop"] = (mh, np.arange(H), "ge", Ls**2, "m^2")
+        if M > 1:
+            # clearance planes of the interior nodes' closest facets (from the current guess)
+            pts = Xg[:, 1:M, :3].reshape(-1, 3)
+            q, _, fq = body.surface.closest(pts)
+            nq = body.mesh.face_normals[fq]
+            hc = ca.vertcat(*[(ca.dot(Xh[:3, c] * Ls - ca.DM(q[c]), ca.DM(nq[c])) - clearance_min) / Ls
+                              for c in range(len(pts))])
+            opti.subject_to(hc >= 0)
+            groups["clearance"] = (hc, np.repeat(np.arange(H), M - 1), "ge", Ls, "m")
+        opti.subject_to(opti.bounded(ca.DM(tlo[None] / Ts), Th, ca.DM(thi[None] / Ts)))
+        sp2 = ca.sum1(Vh * Vh)
+        if objective == "sum_speed":
+            J = ca.sum2(ca.sqrt(sp2 + (eps / Vs) ** 2))
+        else:
+            J = ca.sum2(sp2)
+        opti.minimize(J)
+        opti.solver("ipopt", {"print_time": False, "ipopt.sb": "yes"}, opts)
+        ts = time.perf_counter()
+        try:
+            sol = opti.solve()
+            val = sol.value
+            solver_ok = True
+        except RuntimeError:
+            val = opti.debug.value
+            solver_ok = False
+        st = opti.stats()
+        status = str(st.get("return_status", "unknown"))
+        if status == "Solve_Succeeded" or status == "Solved_To_Acceptable_Level":
+            solver_ok = True
+        it = int(st.get("iter_count", 0))
+        total_iter += it
+        solver_time += time.perf_counter() - ts
+        nlp_time = sum(float(v) for k, v in st.items() if k.startswith("t_wall_nlp"))
+        obj_val = float(val(J))
+        # unpack
+        V0 = np.asarray(val(Vh)).reshape(3, H).T * Vs
+        tau = np.asarray(val(Th)).reshape(H) * Ts
+        newP = P.copy()
+        for j in free:
+            newP[j] = np.asarray(val(node_expr[j])).reshape(3)
+        Xg[:, 0, :3] = newP[:-1]
+        Xg[:, 0, 3:] = V0
+        if M > 1:
+            Xs = np.asarray(val(Xh)).reshape(6, H * (M - 1)).T * np.r_[np.full(3, Ls), np.full(3, Vs)]
+            Xg[:, 1:M] = Xs.reshape(H, M - 1, 6)
+        viol = _nlp_violations(groups, val, H)
+        # hand the free nodes over to the mesh
+        proj, moved = 0.0, 0.0
+        if len(free):
+            moved = float(np.abs(np.stack([np.asarray(val(ab[j])).reshape(2) for j in free])).max() * Ls)
+            q, d, f = body.surface.closest(newP[free])
+            proj = float(d.max())
+            newP[free] = q
+            facet[free] = f
+            if not path.user_normals:
+                Nn[free] = local_normals(body.surface, q, body.normal_radius)
+        P = newP
+        Xg[:, 0, :3] = P[:-1]
+        passes.append({"iterations": it, "status": status, "objective": obj_val, "projection": proj,
+                       "node_move": moved, "function_time": nlp_time,
+                       "n_jac_g": int(st.get("n_call_nlp_jac_g", 0)), "n_g": int(st.get("n_call_nlp_g", 0))})
+        log.info("refine_ipopt pass %d: %s, %d iterations, objective %.6g, projection %.3g m",
+                 outer, status, it, obj_val, proj)
+        if not solver_ok or (proj <= surface_tol and moved < 0.99 * step):
+            break
+    if len(free) and passes[-1]["projection"] > surface_tol and solver_ok:
+        j = int(free[np.argmax(body.surface.closest(P[free])[1])]) if len(free) else -1
+        viol.append(Violation("surface", j, passes[-1]["projection"], "m",
+                              f"free nodes still moved {passes[-1]['projection']:.3g} m off their facet planes "
+                              f"after {len(passes)} passes (surface_tol {surface_tol:g} m)"))
+    stats = {"status": status, "objective": obj_val, "solver_time": solver_time, "outer_iterations": len(passes),
+             "passes": passes, "seed_dv": path.seed_dv, "n_intervals": M, "integrator": integrator,
+             "nlp_dv": float(np.linalg.norm(V0, axis=1).sum())}
+    msg = f"Ipopt: {status} after {total_iter} iterations in {len(passes)} pass(es)"
+    return _finish(t0, P, tau, V0, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
+                   solver_ok and not viol, msg, total_iter, stats, viol, angle_tol_deg)
+
+
+def _nlp_violations(groups, val, H, rtol: float = 1e-6) -> list:
+    """Named constraint violations at the NLP's (possibly failed) last iterate."""
+    out = []
+    for name, (expr, idx, kind, scale, unit) in groups.items():
+        x = np.asarray(val(expr), dtype=float)
+        if kind == "eq":
+            x = np.abs(x).reshape(x.shape[0], -1) if x.ndim == 2 else np.abs(x)
+            per_col = x.max(axis=0) if x.ndim == 2 else x
+            bad = per_col * scale
+            limit = rtol * scale
+        else:
+            per_col = -np.asarray(x).reshape(-1)
+            bad = per_col * scale
+            limit = rtol * scale
+        for h in np.unique(idx):
+            sel = bad[idx == h] if len(bad) == len(idx) else bad
+            amt = float(np.max(sel))
+            if amt > limit:
+                out.append(Violation(name, int(h), amt, unit, f"hop {int(h)}: {name} violated by {amt:.3g} {unit}"))
+    return out
