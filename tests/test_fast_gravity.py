@@ -328,3 +328,19 @@ def test_no_compiler_is_a_clear_error(itokawa_1k, monkeypatch):
         monkeypatch.delenv("HOPOPT_NO_COMPILE")
         fast_mod._load.cache_clear()
     assert FastGravity(itokawa_1k).name == "fast"
+
+
+def test_translation_invariance(itokawa_1k):
+    """The potential charges are taken about the centre of mass: moving the body far from the origin changes nothing."""
+    import trimesh
+
+    from hopopt import Body
+
+    off = np.array([3.0e6, -2.0e6, 1.0e6])
+    moved = Body(trimesh.Trimesh(itokawa_1k.mesh.vertices + off, itokawa_1k.mesh.faces, process=False),
+                 itokawa_1k.density, itokawa_1k.rotation_period)
+    pts = shell_points(itokawa_1k, 200, seed=15)
+    a = itokawa_1k.with_gravity("fast").evaluate(pts)
+    b = moved.with_gravity("fast").evaluate(pts + off)
+    assert (np.abs(b.potential - a.potential) / a.potential).max() < 1e-7
+    assert rel(b.acceleration, a.acceleration).max() < 1e-6

@@ -13,7 +13,7 @@
  * small against the field scale; across a band of width `blend` the expansion
  * and the children are mixed smoothly (see eval_point).
  *
- * Facet record (FREC doubles): v1 v2 v3 (9), n (3), u12 u23 u31 (9), l12 l23 l31 (3), d (1).
+ * Facet record (FREC doubles): v1 v2 v3 (9), n (3), u12 u23 u31 (9), l12 l23 l31 (3), d = n . (v1 - c_body).
  * Node record (NREC doubles): centre (3), radius, first child or -1-start, second child or count,
  *   facet area, spare; then the moments M0, M1 (3), M2 (6: xx xy xz yy yz zz), M3 (10: xxx xxy xxz
  *   xyy xyz xzz yyy yyz yzz zzz) of the charges q = (d, nx, ny, nz), interleaved (moment j of charge q
@@ -242,7 +242,8 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
         }
     }
     const double pn0 = a.pn[0], pn1 = a.pn[1], pn2 = a.pn[2];
-    const double uf = a.ud - (r[0] * a.pnf[0] + r[1] * a.pnf[1] + r[2] * a.pnf[2]);
+    /* d charges are n_f . (p_f - c_body): take r relative to the same centre (no cancellation for far origins) */
+    const double uf = a.ud - (ex * a.pnf[0] + ey * a.pnf[1] + ez * a.pnf[2]);
     out[0] = 0.5 * grho * (a.uh + uf);
     out[1] = -grho * pn0; out[2] = -grho * pn1; out[3] = -grho * pn2;
     if (want_t) {

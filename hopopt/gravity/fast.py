@@ -121,8 +121,8 @@ def _load():
 
 
 # ---------------------------------------------------------------------------------------------- tree
-def _facet_records(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(nf, 25) facet records: v1 v2 v3, n, u12 u23 u31, l12 l23 l31, d (see ``_fast.c``)."""
+def _facet_records(V: np.ndarray, F: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(nf, 25) facet records: v1 v2 v3, n, u12 u23 u31, l12 l23 l31, d = n . (v1 - centre) (see ``_fast.c``)."""
     tri = V[F]  # (nf, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area2 = np.linalg.norm(n, axis=1)
@@ -137,7 +137,7 @@ def _facet_records(V: np.ndarray, F: np.ndarray) -> np.ndarray:
         ln = np.linalg.norm(t, axis=1)
         rec[:, 12 + 3 * e:15 + 3 * e] = np.cross(t / ln[:, None], n)  # outward in-plane edge normal
         rec[:, 21 + e] = ln
-    rec[:, 24] = np.einsum("ij,ij->i", n, tri[:, 0])
+    rec[:, 24] = np.einsum("ij,ij->i", n, tri[:, 0] - centre)
     return rec
 
 
@@ -279,7 +279,8 @@ class FastGravity(GravityModel):
         V = np.ascontiguousarray(body.mesh.vertices, dtype=np.float64)
         F = np.ascontiguousarray(body.mesh.faces, dtype=np.int64)
         self._V, self._F = V, F  # kept for the exact fallback (the model holds no reference to the body)
-        rec = _facet_records(V, F)
+        com = np.asarray(body.center_of_mass, dtype=np.float64)
+        rec = _facet_records(V, F, com)
         cent = rec[:, 0:9].reshape(-1, 3, 3).mean(1)
         order_, start, end, left, right, depth = _split(cent, self.leaf_size)
         if depth.max() >= _MAX_DEPTH:  # pragma: no cover - a median split is balanced
@@ -293,7 +294,6 @@ class FastGravity(GravityModel):
         links = [np.ascontiguousarray(x, dtype=np.int64) for x in (start, end, left, right)]
         self._lib.hopopt_fast_build(self.n_nodes, *(x.ctypes.data for x in links), self._facets.ctypes.data,
                                     self.threads, self._nodes.ctypes.data)
-        com = np.asarray(body.center_of_mass, dtype=np.float64)
         self._ctl = np.array([self.eps, float(body.volume), *com, float(np.sqrt(((V - com) ** 2).sum(1)).max()),
                               self.surface_tol, self.blend])
         self._exact = None
