@@ -65,6 +65,9 @@ class Violation:
         By how much, in ``unit``.
     unit : str
     message : str
+    stage : {"input", "nlp", "hop"}
+        Found in the request (fixed nodes), at the optimiser's last iterate,
+        or in a verified (polished) hop.
     """
 
     name: str
@@ -72,6 +75,7 @@ class Violation:
     amount: float
     unit: str
     message: str
+    stage: str = "nlp"
 
 
 @dataclass
@@ -221,11 +225,11 @@ def _polish(pbody, nodes, tofs, v0s, tol):
             h = solve_hop(pbody, nodes[i], nodes[i + 1], tofs[i], guess=v0s[i], tol=tol, on_failure="return",
                           surface_tol=1.0)
         except (HopError, ValueError) as exc:  # pragma: no cover - solve_hop returns with on_failure="return"
-            viol.append(Violation("hop_solve", i, float("nan"), "", str(exc)))
+            viol.append(Violation("hop_solve", i, float("nan"), "", str(exc), "hop"))
             continue
         hops.append(h)
         if not h.success:
-            viol.append(Violation("hop_solve", i, h.miss, "m", f"hop {i}: {h.message}"))
+            viol.append(Violation("hop_solve", i, h.miss, "m", f"hop {i}: {h.message}", "hop"))
     return hops, viol
 
 
@@ -236,18 +240,19 @@ def _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, e
         for name, ang in (("launch_cone", h.launch_angle), ("landing_cone", h.landing_angle)):
             ex = np.rad2deg(ang) - max_cone_deg
             if ex > angle_tol_deg:
-                out.append(Violation(name, i, float(ex), "deg",
-                                     f"hop {i}: {name.replace('_', ' ')} {np.rad2deg(ang):.2f} deg > {max_cone_deg:g} deg"))
+                text = f"{name.replace('_', ' ')} {np.rad2deg(ang):.2f} deg > {max_cone_deg:g} deg"
+                out.append(Violation(name, i, float(ex), "deg", f"hop {i}: {text}", "hop"))
         if escape and h.delta_v > h.escape_speed:
             out.append(Violation("escape", i, float(h.delta_v - h.escape_speed), "m/s",
-                                 f"hop {i}: |v0| {h.delta_v:.4g} m/s > escape speed {h.escape_speed:.4g} m/s"))
+                                 f"hop {i}: |v0| {h.delta_v:.4g} m/s > escape speed {h.escape_speed:.4g} m/s", "hop"))
         if max_hop is not None:
             c = float(np.linalg.norm(h.rf - h.r0))
             if c > max_hop * (1 + 1e-6):
-                out.append(Violation("max_hop", i, c - max_hop, "m", f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m"))
+                out.append(Violation("max_hop", i, c - max_hop, "m",
+                                     f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m", "hop"))
         if np.isfinite(h.clearance) and h.clearance < min(clearance_min, 0.0) - 1e-3:
             out.append(Violation("clearance", i, float(-h.clearance), "m",
-                                 f"hop {i}: arc passes {-h.clearance:.3g} m below the surface"))
+                                 f"hop {i}: arc passes {-h.clearance:.3g} m below the surface", "hop"))
     return out
 
 
@@ -555,10 +560,10 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                 starts.append(col * sc)
             dts += [Ts * Th[0, i] / M] * M
         if Xh is not None:
-            opti.set_initial(Xh, np.concatenate([(Xg[i, 1:M] / np.r_[np.full(3, Ls), np.full(3, Vs)]) for i in range(H)]).T)
+            xs = np.r_[np.full(3, Ls), np.full(3, Vs)]
+            opti.set_initial(Xh, np.concatenate([Xg[i, 1:M] / xs for i in range(H)]).T)
         S = ca.horzcat(*starts)
         E = F(S, ca.horzcat(*dts))
-        groups = {}  # name -> (expression, per-hop index array, kind, scale, unit)
         defect_cols, arrive = [], []
         for i in range(H):
             for k in range(M - 1):
@@ -567,10 +572,8 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         if defect_cols:
             dc = ca.horzcat(*defect_cols)
             opti.subject_to(ca.vec(dc) == 0)
-            groups["continuity"] = (dc, np.repeat(np.arange(H), M - 1), "eq", Ls, "m")
         ar = ca.horzcat(*arrive)
         opti.subject_to(ca.vec(ar) == 0)
-        groups["arrival"] = (ar, np.arange(H), "eq", Ls, "m")
         # cones (scaled speeds)
         lc, lp, dcn, dp = [], [], [], []
         for i in range(H):
@@ -584,29 +587,33 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
             vfn = ca.dot(vf, nf)
             dcn.append(vfn * vfn - cth2 * ca.dot(vf, vf))
             dp.append(vfn)
-        for name, c, p in (("launch_cone", lc, lp), ("landing_cone", dcn, dp)):
-            cc, pp = ca.vertcat(*c), ca.vertcat(*p)
-            opti.subject_to(cc >= 0)
-            opti.subject_to(pp >= 0)
-            groups[name] = (cc, np.arange(H), "ge", Vs**2, "m^2/s^2")
+        for c, p in ((lc, lp), (dcn, dp)):
+            opti.subject_to(ca.vertcat(*c) >= 0)
+            opti.subject_to(ca.vertcat(*p) >= 0)
         if escape:
             grav = body.gravity_function("callback")
             ec = ca.vertcat(*[2 * grav(node_expr[i])[0] / Vs**2 - ca.dot(Vh[:, i], Vh[:, i]) for i in range(H)])
             opti.subject_to(ec >= 0)
-            groups["escape"] = (ec, np.arange(H), "ge", Vs**2, "m^2/s^2")
+        pre, var = [], []
         if max_hop is not None:
-            mh = ca.vertcat(*[(max_hop**2 - ca.sumsqr(node_expr[i + 1] - node_expr[i])) / Ls**2 for i in range(H)])
-            opti.subject_to(mh >= 0)
-            groups["max_hop"] = (mh, np.arange(H), "ge", Ls**2, "m^2")
+            var = [i for i in range(H) if not (path.fixed[i] and path.fixed[i + 1])]
+            for i in range(H):
+                c = float(np.linalg.norm(P[i + 1] - P[i]))
+                if i not in var and c > max_hop:
+                    pre.append(Violation("max_hop", i, c - max_hop, "m",
+                                         f"hop {i}: fixed nodes {i} and {i + 1} are {c:.4g} m apart > max_hop "
+                                         f"{max_hop:g} m", "input"))
+            if var:
+                mh = ca.vertcat(*[(max_hop**2 - ca.sumsqr(node_expr[i + 1] - node_expr[i])) / Ls**2 for i in var])
+                opti.subject_to(mh >= 0)
         if M > 1:
             # clearance planes of the interior nodes' closest facets (from the current guess)
             pts = Xg[:, 1:M, :3].reshape(-1, 3)
-            q, _, fq = body.surface.closest(pts)
-            nq = body.mesh.face_normals[fq]
-            hc = ca.vertcat(*[(ca.dot(Xh[:3, c] * Ls - ca.DM(q[c]), ca.DM(nq[c])) - clearance_min) / Ls
+            q_cl, _, fq = body.surface.closest(pts)
+            n_cl = body.mesh.face_normals[fq]
+            hc = ca.vertcat(*[(ca.dot(Xh[:3, c] * Ls - ca.DM(q_cl[c]), ca.DM(n_cl[c])) - clearance_min) / Ls
                               for c in range(len(pts))])
             opti.subject_to(hc >= 0)
-            groups["clearance"] = (hc, np.repeat(np.arange(H), M - 1), "ge", Ls, "m")
         opti.subject_to(opti.bounded(ca.DM(tlo[None] / Ts), Th, ca.DM(thi[None] / Ts)))
         sp2 = ca.sum1(Vh * Vh)
         if objective == "sum_speed":
@@ -643,7 +650,11 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         if M > 1:
             Xs = np.asarray(val(Xh)).reshape(6, H * (M - 1)).T * np.r_[np.full(3, Ls), np.full(3, Vs)]
             Xg[:, 1:M] = Xs.reshape(H, M - 1, 6)
-        viol = _nlp_violations(groups, val, H)
+        Svals = np.asarray(val(S)).reshape(6, H * M)
+        Evals = np.asarray(val(E)).reshape(6, H * M)
+        viol = pre + _nlp_violations(body, newP, V0, Svals, Evals, Nn, M, max_cone_deg, escape, max_hop,
+                                     set(var) if max_hop is not None else set(),
+                                     (q_cl, n_cl) if M > 1 else None, clearance_min, 1e-6 * Ls, 1e-6 * Vs)
         # hand the free nodes over to the mesh
         proj, moved = 0.0, 0.0
         if len(free):
@@ -676,23 +687,47 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                    solver_ok and not viol, msg, total_iter, stats, viol, angle_tol_deg)
 
 
-def _nlp_violations(groups, val, H, rtol: float = 1e-6) -> list:
-    """Named constraint violations at the NLP's (possibly failed) last iterate."""
+def _nlp_violations(body, P, V0, Svals, Evals, Nn, M, max_cone_deg, escape, max_hop, var_hops, clear_planes,
+                    clearance_min, tol_len, tol_speed, tol_deg=1e-3) -> list:
+    """Named constraint violations (physical units) at the NLP's last (possibly failed) iterate.
+
+    ``Svals``, ``Evals`` : (6, H*M) start and end states of every interval.
+    """
     out = []
-    for name, (expr, idx, kind, scale, unit) in groups.items():
-        x = np.asarray(val(expr), dtype=float)
-        if kind == "eq":
-            x = np.abs(x).reshape(x.shape[0], -1) if x.ndim == 2 else np.abs(x)
-            per_col = x.max(axis=0) if x.ndim == 2 else x
-            bad = per_col * scale
-            limit = rtol * scale
-        else:
-            per_col = -np.asarray(x).reshape(-1)
-            bad = per_col * scale
-            limit = rtol * scale
-        for h in np.unique(idx):
-            sel = bad[idx == h] if len(bad) == len(idx) else bad
-            amt = float(np.max(sel))
-            if amt > limit:
-                out.append(Violation(name, int(h), amt, unit, f"hop {int(h)}: {name} violated by {amt:.3g} {unit}"))
+    H = len(V0)
+
+    def add(name, i, amt, unit, text):
+        out.append(Violation(name, int(i), float(amt), unit, f"hop {i}: {text}"))
+
+    for i in range(H):
+        cols = slice(i * M, (i + 1) * M)
+        Ei, Si = Evals[:, cols], Svals[:, cols]
+        if M > 1:
+            dpos = np.linalg.norm(Ei[:3, :-1] - Si[:3, 1:], axis=0).max()
+            if dpos > tol_len:
+                add("continuity", i, dpos, "m", f"shooting defect {dpos:.3g} m")
+        miss = float(np.linalg.norm(Ei[:3, -1] - P[i + 1]))
+        if miss > tol_len:
+            add("arrival", i, miss, "m", f"arrival misses node {i + 1} by {miss:.3g} m")
+        for name, v, n in (("launch_cone", V0[i], Nn[i]), ("landing_cone", -Ei[3:, -1], Nn[i + 1])):
+            ang = np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1)))
+            if ang - max_cone_deg > tol_deg:
+                add(name, i, ang - max_cone_deg, "deg",
+                    f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
+        if escape:
+            ve = float(body.escape_speed(P[i]))
+            sp = float(np.linalg.norm(V0[i]))
+            if sp - ve > tol_speed:
+                add("escape", i, sp - ve, "m/s", f"|v0| {sp:.4g} m/s > escape speed {ve:.4g} m/s")
+        if max_hop is not None and i in var_hops:
+            c = float(np.linalg.norm(P[i + 1] - P[i]))
+            if c - max_hop > tol_len:
+                add("max_hop", i, c - max_hop, "m", f"chord {c:.4g} m > max_hop {max_hop:g} m")
+        if clear_planes is not None and M > 1:
+            q, nq = clear_planes
+            h = np.einsum("ij,ij->i", Si[:3, 1:].T - q[i * (M - 1):(i + 1) * (M - 1)],
+                          nq[i * (M - 1):(i + 1) * (M - 1)])
+            short = clearance_min - float(h.min())
+            if short > tol_len:
+                add("clearance", i, short, "m", f"interval node {short:.3g} m below the clearance plane")
     return out
