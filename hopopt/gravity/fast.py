@@ -71,6 +71,7 @@ import ctypes
 import logging
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -308,12 +309,16 @@ class FastGravity(GravityModel):
     def _bind(self) -> None:
         # raw addresses of the arrays the kernel reads (saves ~1 us per call); refreshed on copy/unpickle
         self._call = self._lib.hopopt_fast_eval
+        self._one_lock = threading.Lock()
+        self._pbuf, self._obuf = np.empty((1, 3)), np.empty((1, _NOUT))
+        self._p_pbuf, self._p_obuf = self._pbuf.ctypes.data, self._obuf.ctypes.data
         self._p_nodes, self._p_facets = self._nodes.ctypes.data, self._facets.ctypes.data
         self._p_ctl, self._p_stats = self._ctl.ctypes.data, self._stats.ctypes.data
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        for k in ("_lib", "_call", "_p_nodes", "_p_facets", "_p_ctl", "_p_stats"):
+        for k in ("_lib", "_call", "_p_nodes", "_p_facets", "_p_ctl", "_p_stats", "_one_lock", "_pbuf", "_obuf",
+                  "_p_pbuf", "_p_obuf"):
             state.pop(k, None)
         state["_exact"] = None  # rebuilt on first use
         return state
@@ -350,10 +355,22 @@ class FastGravity(GravityModel):
         No fallback for inside points; ``points`` (n, 3) float [m], C-contiguous.
         """
         n = len(points)
-        out = np.empty((n, _NOUT))
-        rc = self._call(n, points.ctypes.data, self.n_nodes, self._p_nodes, self._p_facets, self.theta,
-                        self.order, 1 if tensor else 0, self.grho, self._p_ctl, self.threads, out.ctypes.data,
-                        self._p_stats)
+        if n == 1 and self._one_lock.acquire(blocking=False):
+            # single point (the integrators' case): fixed buffers with known addresses save the
+            # two ndarray.ctypes look-ups (~3 us of ~20); the lock keeps concurrent callers apart
+            try:
+                self._pbuf[0] = points[0]
+                rc = self._call(1, self._p_pbuf, self.n_nodes, self._p_nodes, self._p_facets, self.theta,
+                                self.order, 1 if tensor else 0, self.grho, self._p_ctl, self.threads, self._p_obuf,
+                                self._p_stats)
+                out = self._obuf.copy()
+            finally:
+                self._one_lock.release()
+        else:
+            out = np.empty((n, _NOUT))
+            rc = self._call(n, points.ctypes.data, self.n_nodes, self._p_nodes, self._p_facets, self.theta,
+                            self.order, 1 if tensor else 0, self.grho, self._p_ctl, self.threads, out.ctypes.data,
+                            self._p_stats)
         if rc < 0:
             row = -1 - rc
             raise ValueError(f"points holds non-finite values at row {row}: {points[row].tolist()}; "
