@@ -376,7 +376,7 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
         max_correspondence_distance: float | None = None, final_gate: float | None = None,
         gate_shrink: float = 0.7, gate_settle: float = 0.25, voxel_size: float | None = None,
         normal_radius: float | None = None, kernel: str = "cauchy", kernel_scale: float | None = None,
-        min_fitness: float = 0.2, min_correspondences: int = 10,
+        min_fitness: float = 0.3, min_correspondences: int = 10,
         gicp_epsilon: float = GICP_EPSILON) -> ICPResult:
     """Register ``source`` onto ``target``: find ``R, t`` with ``target ~ source @ R.T + t``.
 
@@ -416,7 +416,8 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
     kernel_scale : float [m], optional
         Kernel scale; default a third of the current gate (so it tightens with the gate).
     min_fitness : float
-        A final inlier fraction below this is reported as ``converged=False`` (insufficient overlap).
+        A final inlier fraction below this is reported as ``converged=False`` (insufficient overlap),
+        as is a solution that moved the source (RMS) farther than the initial gate from ``init``.
     min_correspondences : int
         Fewer correspondences inside the gate stop the solve with ``converged=False``.
     gicp_epsilon : float
@@ -586,7 +587,15 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
             else np.full((6, 6), np.inf)
     except np.linalg.LinAlgError:  # pragma: no cover
         cov = np.full((6, 6), np.inf)
-    if converged and fitness < min_fitness:
+    # a solution that carried the source farther than the initial gate left the region where
+    # correspondences were ever searched: it slid to a look-alike place, not the true overlap
+    travel = float(np.sqrt(np.mean(np.sum((ps - (src @ T0[:3, :3].T + T0[:3, 3])) ** 2, axis=1))))
+    if converged and travel > g0:
+        converged = False
+        message = (f"the estimate moved the source {travel:.3g} m (RMS) from the initial guess, farther than the "
+                   f"initial gate max_correspondence_distance={g0:.3g} m: insufficient overlap or a look-alike "
+                   "match; raise max_correspondence_distance if the initial guess is that far off")
+    elif converged and fitness < min_fitness:
         converged = False
         message = (f"insufficient overlap: inlier fraction {fitness:.3f} < min_fitness={min_fitness} "
                    f"within the final {g_min:.3g} m gate")
