@@ -25,6 +25,9 @@ log = logging.getLogger(__name__)
 
 #: largest cone angle the paper admits for launch and landing [rad]
 MAX_CONE_ANGLE = np.deg2rad(45.0)
+#: propagation tolerance of Newton iterations while the miss exceeds COARSE_SWITCH [m]
+COARSE_RTOL = 1e-7
+COARSE_SWITCH = 1.0
 
 
 class HopError(RuntimeError):
@@ -247,24 +250,32 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
 
     if guess is None:
         from .lambert import hop_guess
-        v, _ = hop_guess(body.gm, body.omega, r0, rf, tof, center=body.center_of_mass, way=way,
-                         normal=body.surface_normal(r0))
+        v, _ = hop_guess(body.gm, body.omega, r0, rf, tof, center=body.center_of_mass, way=way)
         v = np.asarray(v, dtype=float)
     else:
         (v,), _ = as_points(guess, "guess")
     v_guess = v.copy()
 
-    def shoot(vel, stm=True):
-        tr = propagate(body, r0, vel, tof, rtol=rtol, stm=stm)
+    # Far from the answer a loose tolerance is enough to point Newton the right way;
+    # the final iterations run at ``rtol``.
+    rtol_coarse = max(rtol, COARSE_RTOL)
+
+    def shoot(vel, stm=True, fine=True):
+        tr = propagate(body, r0, vel, tof, rtol=rtol if fine else rtol_coarse, stm=stm)
         return tr, rf - tr.final_state[:3]
 
-    traj, dr = shoot(v)
+    traj, dr = shoot(v, fine=False)
     miss = float(np.linalg.norm(dr))
+    fine = False
+    if miss <= COARSE_SWITCH:
+        fine = True
+        traj, dr = shoot(v)
+        miss = float(np.linalg.norm(dr))
     history = [miss]
     it = 0
     message = "converged"
     ok = traj.success
-    while ok and miss > tol and it < max_iter:
+    while ok and (miss > tol or not fine) and it < max_iter:
         it += 1
         J = traj.stm[:3, 3:6]
         try:
@@ -277,7 +288,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             dv *= vs / np.linalg.norm(dv)
         alpha, accepted = 1.0, False
         for _ in range(10):
-            tr_try, dr_try = shoot(v + alpha * dv)
+            tr_try, dr_try = shoot(v + alpha * dv, fine=fine)
             m_try = float(np.linalg.norm(dr_try))
             if tr_try.success and m_try < (1 - 1e-4 * alpha) * miss:
                 accepted = True
@@ -288,6 +299,10 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             ok = False
             break
         v, traj, dr, miss = v + alpha * dv, tr_try, dr_try, m_try
+        if not fine and miss <= COARSE_SWITCH:
+            fine = True
+            traj, dr = shoot(v)
+            miss = float(np.linalg.norm(dr))
         history.append(miss)
         log.debug("hop Newton %d: miss %.3e m (step %.3g)", it, miss, alpha)
     if not traj.success:

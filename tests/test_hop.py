@@ -1,0 +1,121 @@
+"""Single-hop shooting: Lambert exactness on a point mass, Figure 2 on the real model, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hopopt import bodies
+from hopopt.hop import HopError, solve_hop
+
+FIG2_R0 = np.array([-183.3, 45.81, 70.15])
+#: the paper's rf = (85.58, -86.16, 8.15) m lies 36.6 m inside the Gaskell model;
+#: z = 84.15 m lies on its surface (a typo in the paper, see ../shared/data/README.md)
+FIG2_RF = np.array([85.58, -86.16, 84.15])
+FIG2_TOF_H = (0.5, 0.75, 1.0, 1.25, 1.5)
+
+
+@pytest.fixture(scope="module")
+def rotating_point_mass():
+    s = bodies.sphere(150.0, 3, density=1950.0, rotation_period=12.132 * 3600)
+    return s.with_gravity("point_mass")
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_rotated_lambert_guess_is_exact_for_point_mass(rotating_point_mass, k):
+    b = rotating_point_mass
+    rng = np.random.default_rng(k)
+    verts = b.mesh.vertices
+    i, j = rng.choice(len(verts), 2, replace=False)
+    tof = rng.uniform(0.5, 1.5) * 3600
+    h = solve_hop(b, verts[i], verts[j], tof, tol=1e-6)
+    assert h.iterations == 0, h.history
+    assert h.miss < 1e-6, h.miss
+    assert h.fidelity == "point_mass"
+
+
+@pytest.fixture(scope="module")
+def fig2_hops(itokawa_full):
+    return [solve_hop(itokawa_full, FIG2_R0, FIG2_RF, t * 3600.0, on_failure="return") for t in FIG2_TOF_H]
+
+
+def test_fig2_hops_converge_and_verify(fig2_hops):
+    for tof_h, h in zip(FIG2_TOF_H, fig2_hops, strict=True):
+        assert h.success, (tof_h, h.message)
+        assert h.miss <= 1e-3
+        miss = h.verify()  # LSODA on the exact field, independent of the solver's DOP853
+        assert miss <= 0.01, (tof_h, miss)
+
+
+def test_fig2_hop_diagnostics_are_consistent(fig2_hops, itokawa_full):
+    v_esc = np.sqrt(2 * itokawa_full.potential(FIG2_R0))
+    n0 = itokawa_full.surface_normal(FIG2_R0)
+    for h in fig2_hops:
+        assert h.escape_speed == pytest.approx(v_esc, rel=1e-12)
+        # the local normal is a smoothed facet normal: the angle from the closest facet's normal is close
+        ang = np.arccos(h.v0 @ n0 / h.delta_v)
+        assert abs(ang - h.launch_angle) < np.deg2rad(10)
+        np.testing.assert_allclose(h.states[0, :3], FIG2_R0, atol=1e-9)
+        np.testing.assert_allclose(h.state_at(h.tof)[:3], FIG2_RF, atol=2e-3)
+    # the 0.5 h hop needs more than the escape speed and is flagged, not hidden
+    fast = fig2_hops[0]
+    assert fast.escapes == (fast.delta_v >= fast.escape_speed)
+
+
+def test_through_body_has_negative_clearance(itokawa_4k):
+    """A hop across the body's long axis in a short time cuts through the body."""
+    b = itokawa_4k
+    r0 = b.closest_point([-240.0, 0.0, 0.0])[0]
+    rf = b.closest_point([290.0, 0.0, 0.0])[0]
+    h = solve_hop(b, r0, rf, 900.0, on_failure="return")
+    assert h.success
+    assert h.clearance < 0
+    assert not h.admissible
+    assert any("passes through the body" in v for v in h.violations)
+
+
+def test_escape_speed_flagged(rotating_point_mass):
+    b = rotating_point_mass
+    v = b.mesh.vertices
+    h = solve_hop(b, v[0], v[np.argmin(v @ v[0])], 300.0)  # antipode in 5 min: hyperbolic
+    assert h.escapes and h.delta_v > h.escape_speed
+    assert "escape speed" in h.message
+    assert not h.admissible
+
+
+def test_unreachable_within_budget_returns_or_raises(itokawa_1k):
+    b = itokawa_1k
+    r0 = b.closest_point(FIG2_R0)[0]
+    rf = b.closest_point(FIG2_RF)[0]
+    res = solve_hop(b, r0, rf, 1.25 * 3600, max_iter=1, tol=1e-9, on_failure="return")
+    assert not res.success
+    assert "no convergence" in res.message or "stalled" in res.message
+    with pytest.raises(HopError, match="failed"):
+        solve_hop(b, r0, rf, 1.25 * 3600, max_iter=1, tol=1e-9)
+
+
+@pytest.mark.parametrize("tof", [0.0, -100.0, float("nan"), "1h"])
+def test_bad_tof(rotating_point_mass, tof):
+    v = rotating_point_mass.mesh.vertices
+    with pytest.raises(ValueError, match="tof"):
+        solve_hop(rotating_point_mass, v[0], v[1], tof)
+
+
+def test_points_off_surface(rotating_point_mass):
+    v = rotating_point_mass.mesh.vertices
+    with pytest.raises(ValueError, match="r0=.*above the surface"):
+        solve_hop(rotating_point_mass, v[0] * 1.2, v[1], 3600.0)
+    with pytest.raises(ValueError, match="rf=.*inside the surface"):
+        solve_hop(rotating_point_mass, v[0], v[1] * 0.5, 3600.0)
+
+
+def test_non_finite_point(rotating_point_mass):
+    v = rotating_point_mass.mesh.vertices
+    with pytest.raises(ValueError, match="r0"):
+        solve_hop(rotating_point_mass, [np.nan, 0, 0], v[1], 3600.0)
+
+
+def test_bad_on_failure(rotating_point_mass):
+    v = rotating_point_mass.mesh.vertices
+    with pytest.raises(ValueError, match="on_failure"):
+        solve_hop(rotating_point_mass, v[0], v[1], 3600.0, on_failure="ignore")
