@@ -54,6 +54,8 @@ TOF_ELEVATION_MARGIN_DEG = 10.0
 TOF_REL_STD = 0.15
 #: draws of tau tried per edge before it is rejected
 TOF_TRIES = 3
+#: a retry after a cone violation multiplies tau by this (steeper arc) instead of a fresh draw
+RETRY_TOF_FACTOR = 1.25
 #: shortest tau relative to mu_tau (truncation of the normal draw)
 TOF_MIN_FRACTION = 0.3
 #: search-stage hop solver settings (the final plan is re-solved at the library defaults)
@@ -323,14 +325,20 @@ class HopOracle:
         """Try ``tof_tries`` draws of tau for r0 -> rf; (first admissible edge or None, last attempt)."""
         last = None
         guess = None
+        tof = self.sample_tof(rng, r0, rf)
         for _ in range(self.tof_tries):
-            tof = self.sample_tof(rng, r0, rf)
             e = self.solve(r0, rf, tof, guess)
             last = e
             if e.admissible:
                 return e, e
             if e.v0 is not None and e.success:
                 guess = e.v0
+                cone = max(e.launch_angle, e.landing_angle) > e.cone_max
+                if cone and e.delta_v < e.escape_speed:
+                    # too flat: a longer flight is steeper (flat ground: tan(e) ~ tof^2)
+                    tof = tof * RETRY_TOF_FACTOR
+                    continue
+            tof = self.sample_tof(rng, r0, rf)
         return None, last
 
 
@@ -515,6 +523,8 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
     goal_links: dict = {}
     cost = [0.0]
     min_step = MIN_STEP_FRACTION * delta
+    lazy_state = {"proven": {}, "bad": set(), "tried": 0, "exhausted": False, "last": None,
+                  "budget": int(max_edge_checks) if max_edge_checks is not None else 60}
     k_done = 0
     reached = False
     for k in range(int(iterations)):
@@ -528,16 +538,17 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
         if float(np.linalg.norm(r_new - goal)) < min_step:
             r_new = goal if float(np.linalg.norm(goal - r_near)) <= delta else r_new
         if lazy:
-            j = len(nodes)
             nodes.append(r_new)
             parent.append(i_near)
             nn.add(r_new)
-            if np.array_equal(r_new, goal):
+            if float(np.linalg.norm(r_new - goal)) <= delta:
                 reached = True
-            elif float(np.linalg.norm(r_new - goal)) <= delta:
-                reached = True
-            if reached and stop_at_goal:
-                break
+            if reached and (stop_at_goal or k == iterations - 1):
+                # lazy check; on failure keep growing the tree (proven/bad edges are remembered)
+                out = _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, lazy_state, verify, k_done, t0)
+                if out.success or lazy_state["exhausted"]:
+                    return out
+                reached = False
             continue
         # eager: the hop must be admissible before the vertex exists
         tried += 1
@@ -596,8 +607,14 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
                          time.perf_counter() - t0, float(delta), tree_edges)
 
     if lazy:
-        return _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, max_edge_checks, verify, k_done, t0,
-                          tree_edges)
+        if lazy_state["last"] is not None:
+            out = lazy_state["last"]
+            out.message += f"; iteration budget of {k_done} RRT iterations used"
+            return out
+        return RRTResult(nodes_a, parent_a, None, [], False,
+                         f"the goal is not within Delta = {delta:g} m of the tree after {k_done} RRT iterations "
+                         f"({len(nodes)} vertices)", k_done, 0, weight, float("inf"), time.perf_counter() - t0,
+                         float(delta), tree_edges)
     # eager: graph of every admissible edge found + goal links
     nodes_ext = nodes + [goal]
     g_idx = len(nodes)
@@ -619,58 +636,69 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
     return result(path_idx, path_edges, True, f"path of {len(path_edges)} hops after {k_done} iterations", c)
 
 
-def _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, max_checks, verify, k_done, t0, tree_edges):
-    """Shortest admissible path in the candidate graph, checking edges lazily."""
+def _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, state, verify, k_done, t0):
+    """Shortest admissible path in the candidate graph, checking edges lazily (state persists across calls)."""
     pts = list(nodes)
     if not any(np.array_equal(p, goal) for p in pts):
         pts.append(goal)
     P = np.asarray(pts)
+    keys = [_key(p) for p in P]
     n = len(P)
     g_idx = next(i for i, p in enumerate(pts) if np.array_equal(p, goal))
     pairs = cKDTree(P).query_pairs(delta, output_type="ndarray")
     gn = np.array([oracle.normal_gravity(p) for p in P]) if weight == "delta_v" else None
+    proven, bad = state["proven"], state["bad"]
     wts: dict = {}
     for a, b in pairs:
         d = float(np.linalg.norm(P[a] - P[b]))
         for i, j in ((int(a), int(b)), (int(b), int(a))):
-            wts[(i, j)] = math.sqrt(gn[i] * d) if gn is not None else d
-    proven: dict = {}
-    tried = 0
+            kk = (keys[i], keys[j])
+            if kk in bad:
+                continue
+            e = proven.get(kk)
+            wts[(i, j)] = _edge_weight(e, weight) if e is not None else (math.sqrt(gn[i] * d) if gn is not None
+                                                                          else d)
+    tree_edges = [(int(p), i) for i, p in enumerate(parent) if p >= 0]
 
     def res(path_idx, ok, msg):
         path = None if path_idx is None else P[path_idx]
-        ed = [] if path_idx is None else [proven.get((a, b)) for a, b in zip(path_idx[:-1], path_idx[1:], strict=True)]
+        ed = [] if path_idx is None else [proven.get((keys[a], keys[b]))
+                                          for a, b in zip(path_idx[:-1], path_idx[1:], strict=True)]
         c = float(sum(_edge_weight(e, weight) for e in ed)) if ok and verify else float("nan")
-        return RRTResult(np.asarray(nodes), np.asarray(parent), path, ed if verify else [], ok, msg, k_done, tried,
-                         weight, c, time.perf_counter() - t0, float(delta), tree_edges)
+        out = RRTResult(np.asarray(nodes), np.asarray(parent), path, ed if verify else [], ok, msg, k_done,
+                        state["tried"], weight, c, time.perf_counter() - t0, float(delta), tree_edges)
+        state["last"] = out
+        return out
 
     sp = _shortest(n, wts, 0, g_idx)
     if sp is None:
-        return res(None, False, f"the goal is not within Delta = {delta:g} m of the tree after {k_done} RRT "
-                                f"iterations ({len(nodes)} vertices)")
+        return res(None, False, f"no candidate route to the goal ({len(nodes)} vertices, Delta {delta:g} m)")
     if not verify:
         return res(sp[0], True, f"geometric path of {len(sp[0]) - 1} hops (unverified)")
-    budget = max_checks if max_checks is not None else 4 * (len(sp[0]) - 1) + 20
     while True:
         path_idx, _ = sp
-        bad = None
+        failed = None
         for a, b in zip(path_idx[:-1], path_idx[1:], strict=True):
-            if (a, b) in proven:
+            kk = (keys[a], keys[b])
+            if kk in proven:
                 continue
-            if tried >= budget:
-                return res(None, False, f"edge-check budget of {budget} exhausted before an admissible path was "
-                                        f"proven ({len(nodes)} vertices, Delta {delta:g} m)")
-            tried += 1
+            if state["tried"] >= state["budget"]:
+                state["exhausted"] = True
+                return res(None, False, f"edge-check budget of {state['budget']} exhausted before an admissible "
+                                        f"path was proven ({len(nodes)} vertices, Delta {delta:g} m)")
+            state["tried"] += 1
             e, _ = oracle.connect(rng, P[a], P[b])
             if e is None:
-                bad = (a, b)
+                failed = (a, b)
+                bad.add(kk)
                 break
-            proven[(a, b)] = e
+            proven[kk] = e
             wts[(a, b)] = _edge_weight(e, weight)
-        if bad is None:
-            return res(path_idx, True, f"path of {len(path_idx) - 1} hops ({tried} edge checks, {k_done} iterations)")
-        del wts[bad]
+        if failed is None:
+            return res(path_idx, True, f"path of {len(path_idx) - 1} hops ({state['tried']} edge checks, "
+                                       f"{k_done} iterations)")
+        del wts[failed]
         sp = _shortest(n, wts, 0, g_idx)
         if sp is None:
             return res(None, False, f"no admissible path: every candidate route has an inadmissible hop "
-                                    f"({tried} edge checks, {len(nodes)} vertices, Delta {delta:g} m)")
+                                    f"({state['tried']} edge checks, {len(nodes)} vertices, Delta {delta:g} m)")
