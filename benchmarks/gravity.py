@@ -18,8 +18,8 @@ Prints, per model, the time per field point [ms] and per facet [ns] of
 
 ``ratio`` is the time over polyhedral-gravity's *serial* time for the same
 case (single or batch); the targets are <= 0.25 for U+g and <= 0.4 with the
-tensor. Timings are the best of ``--repeat`` runs; the machine's load average
-is printed because other jobs inflate them.
+tensor. Cases run round-robin ``--repeat`` times and each keeps its best
+round; the machine's load average is printed because other jobs inflate them.
 """
 
 from __future__ import annotations
@@ -31,18 +31,10 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
 
 from hopopt import bodies  # noqa: E402
 from hopopt.gravity import symbolic  # noqa: E402
-
-
-def best(fn, repeat):
-    t = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
 
 
 def points(body, n, seed):
@@ -68,36 +60,39 @@ def bench_model(res, n_batch, n_single, repeat, casadi_points):
                          integrity_check=pg.PolyhedronIntegrity.DISABLE)
     ev = pg.GravityEvaluable(poly)
     ev(single[0], parallel=False)  # warm up its caches
-    rows = []
+    body.evaluate(single[0])  # build/load the kernel
+    cases = []  # (case, implementation, callable, points per call)
 
-    def row(case, impl, seconds, n, ref=None):
-        per = seconds / n
-        rows.append((case, impl, per, ref))
-        return per
+    def add(case, impl, fn, n):
+        cases.append((case, impl, fn, n))
 
     # --- polyhedral-gravity (always U, g and tensor)
-    ref_single = best(lambda: [ev(p, parallel=False) for p in single], repeat) / n_single
-    row("single", "polyhedral-gravity serial", ref_single * n_single, n_single, ref_single)
-    row("single", "polyhedral-gravity parallel",
-        best(lambda: [ev(p, parallel=True) for p in single], repeat), n_single, ref_single)
-    ref_batch = best(lambda: ev(batch, parallel=False), 1) / n_batch
-    row("batch", "polyhedral-gravity serial", ref_batch * n_batch, n_batch, ref_batch)
-    row("batch", "polyhedral-gravity parallel", best(lambda: ev(batch, parallel=True), 1), n_batch, ref_batch)
+    add("single", "polyhedral-gravity serial", lambda: [ev(p, parallel=False) for p in single], n_single)
+    add("single", "polyhedral-gravity parallel", lambda: [ev(p, parallel=True) for p in single], n_single)
+    add("batch", "polyhedral-gravity serial", lambda: ev(batch, parallel=False), n_batch)
+    add("batch", "polyhedral-gravity parallel", lambda: ev(batch, parallel=True), n_batch)
 
     # --- hopopt C kernel
-    body.evaluate(single[0])  # build/load the kernel
-    threads0 = model.threads
     ncpu = os.cpu_count() or 1
-    for threads, label in ((1, "1 thread"), (ncpu, f"{ncpu} threads"), (0, "auto threads")):
-        model.threads = threads
-        for tensor, what in ((False, "U+g"), (True, "U+g+T")):
-            t = best(lambda tensor=tensor: [body.evaluate(p, tensor) for p in single], repeat)
-            row("single", f"hopopt C {what}, {label}", t, n_single, ref_single)
-            t = best(lambda tensor=tensor: body.evaluate(batch, tensor), max(1, repeat - 1))
-            row("batch", f"hopopt C {what}, {label}", t, n_batch, ref_batch)
-    model.threads = threads0
 
-    # --- CasADi forms (single points; the default thread setting)
+    def with_threads(threads, fn):
+        def run():
+            old = model.threads
+            model.threads = threads
+            try:
+                fn()
+            finally:
+                model.threads = old
+        return run
+
+    for threads, label in ((1, "1 thread"), (ncpu, f"{ncpu} threads"), (0, "auto threads")):
+        for tensor, what in ((False, "U+g"), (True, "U+g+T")):
+            add("single", f"hopopt C {what}, {label}",
+                with_threads(threads, lambda tensor=tensor: [body.evaluate(p, tensor) for p in single]), n_single)
+            add("batch", f"hopopt C {what}, {label}",
+                with_threads(threads, lambda tensor=tensor: body.evaluate(batch, tensor)), n_batch)
+
+    # --- CasADi forms (single points; default thread policy)
     import casadi as ca
 
     cpts = single[:casadi_points]
@@ -115,12 +110,22 @@ def bench_model(res, n_batch, n_single, repeat, casadi_points):
         tf = symbolic.tensor_function(body, kind)
         f(cpts[0])
         tf(cpts[0])
-        t = best(lambda f=f: [f(p) for p in cpts], repeat)
-        row("single", f"CasADi {kind} U+g (build {build:.2f} s)", t, len(cpts), ref_single)
-        t = best(lambda jac=jac: [jac(p) for p in cpts], max(1, repeat - 1))
-        row("single", f"CasADi {kind} U+g+jacobian(g) (build+1st call {build_jac:.2f} s)", t, len(cpts), ref_single)
-        t = best(lambda tf=tf: [tf(p) for p in cpts], max(1, repeat - 1))
-        row("single", f"CasADi {kind} tensor_function U+g+T", t, len(cpts), ref_single)
+        add("single", f"CasADi {kind} U+g (build {build:.2f} s)", lambda f=f: [f(p) for p in cpts], len(cpts))
+        add("single", f"CasADi {kind} U+g+jacobian(g) (build+1st call {build_jac:.2f} s)",
+            lambda jac=jac: [jac(p) for p in cpts], len(cpts))
+        add("single", f"CasADi {kind} tensor_function U+g+T", lambda tf=tf: [tf(p) for p in cpts], len(cpts))
+
+    # Round-robin: every case once per round, keep each case's best round, so a burst of load
+    # elsewhere on the machine hits one round of one case rather than a whole block of cases.
+    best_t = [np.inf] * len(cases)
+    for _ in tqdm(range(repeat), desc=f"itokawa {res} rounds", leave=False):
+        for i, (_, _, fn, _) in enumerate(cases):
+            t0 = time.perf_counter()
+            fn()
+            best_t[i] = min(best_t[i], time.perf_counter() - t0)
+    per = [t / c[3] for t, c in zip(best_t, cases, strict=True)]
+    ref = {"single": per[0], "batch": per[2]}
+    rows = [(c[0], c[1], p, ref[c[0]]) for c, p in zip(cases, per, strict=True)]
     return body, nf, rows
 
 

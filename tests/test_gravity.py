@@ -446,6 +446,7 @@ def test_callback_survives_garbage_collection():
     _, g = symbolic.gravity_function(body, "callback", name="gc_probe")(r)
     outer = ca.Function("outer", [r], [ca.jacobian(g, r), g])
     del g
+    assert symbolic.release(body) >= 1  # forgets the cache entry, not the callbacks
     gc.collect()
     T, g1 = (np.array(v) for v in outer([150.0, 20.0, -5.0]))
     np.testing.assert_allclose(T, body.gravity_gradient([150.0, 20.0, -5.0]), rtol=1e-14, atol=0)

@@ -24,8 +24,8 @@ Two constructions, both returned as a named :class:`casadi.Function`:
     the body its relative error grows as ~1e-16 (distance / radius)^2.
 
 The Python callback objects must outlive every Function that uses them, so
-this module keeps them in a process-wide registry (a few hundred bytes each;
-one set per gravity model, reused on later calls).
+this module keeps them for the life of the process (a few hundred bytes each;
+one set per gravity model and name, reused on later calls).
 
 CasADi is imported only here (and in the planners that build problems).
 """
@@ -46,9 +46,11 @@ log = logging.getLogger(__name__)
 
 KINDS = ("callback", "symbolic")
 
-# Strong references that keep the Python side of every Callback alive, and the
-# Functions already built per (model id, kind, tensor).
-_REGISTRY: dict[tuple[int, str, bool], tuple[GravityModel, ca.Function, list]] = {}
+# The Functions already built per (model id, kind, tensor, name), and strong
+# references that keep the Python side of every Callback alive for the life of
+# the process (a Function may still be in use after its cache entry is gone).
+_REGISTRY: dict[tuple[int, str, bool, str], tuple[GravityModel, ca.Function]] = {}
+_KEEP_ALIVE: list[list] = []
 _LOCK = threading.Lock()
 
 
@@ -62,19 +64,21 @@ def _model_of(body) -> GravityModel:
 
 
 def _point(arg) -> np.ndarray:
-    r = np.asarray(arg, dtype=np.float64).reshape(1, 3)
+    r = np.array(arg, dtype=np.float64).reshape(1, 3)
     if not np.all(np.isfinite(r)):
         raise ValueError(f"r holds non-finite values {r[0].tolist()}; pass finite coordinates in metres")
     return r
 
 
-def _sym33(T: np.ndarray) -> ca.DM:
-    return ca.DM(np.ascontiguousarray(T))
-
-
 # ---------------------------------------------------------------------- callbacks
 class _Base(ca.Callback):
-    """Shared plumbing: one dense (3, 1) input r and fixed dense outputs."""
+    """Shared plumbing: one dense (3, 1) input r and fixed dense outputs.
+
+    Numeric calls go through ``eval_buffer`` (CasADi hands over raw buffers:
+    ~15 us per call instead of ~80 us with DM conversions in ``eval``).
+    Subclasses implement ``_values(r) -> list of arrays``, one per output,
+    each flattened column-major.
+    """
 
     _out: tuple[tuple[str, tuple[int, int]], ...] = ()
     _in: tuple[tuple[str, tuple[int, int]], ...] = (("r", (3, 1)),)
@@ -108,15 +112,33 @@ class _Base(ca.Callback):
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(*self._out[i][1])
 
+    def has_eval_buffer(self):
+        return True
+
+    def eval_buffer(self, arg, res):
+        values = self._values(_point(np.frombuffer(arg[0], dtype=np.float64)))
+        for buf, v in zip(res, values, strict=True):
+            if buf is not None and len(buf):  # outputs nobody asked for come as empty buffers
+                np.frombuffer(buf, dtype=np.float64)[:] = v
+        return 0
+
+    def eval(self, arg):  # DM fallback (CasADi uses eval_buffer for numbers)
+        values = self._values(_point(arg[0]))
+        return [ca.DM(ca.Sparsity.dense(*shape), np.asarray(v, float).ravel().tolist())
+                for (_, shape), v in zip(self._out, values, strict=True)]
+
+    def _values(self, r: np.ndarray) -> list:  # pragma: no cover - abstract
+        raise NotImplementedError
+
 
 class _TensorCallback(_Base):
     """r -> (U, g, T): one tensor evaluation of the model; derivatives by finite differences."""
 
     _out = (("U", (1, 1)), ("g", (3, 1)), ("T", (3, 3)))
 
-    def eval(self, arg):
-        ev = self._model.evaluate(_point(arg[0]), True)
-        return [ca.DM(ev.potential[0]), ca.DM(ev.acceleration[0]), _sym33(ev.gradient[0])]
+    def _values(self, r):
+        ev = self._model.evaluate(r, True)
+        return [ev.potential[0], ev.acceleration[0], ev.gradient[0].ravel(order="F")]
 
 
 class _JacobianCallback(_Base):
@@ -125,9 +147,9 @@ class _JacobianCallback(_Base):
     _in = (("r", (3, 1)), ("out_U", (1, 1)), ("out_g", (3, 1)))
     _out = (("jac_U_r", (1, 3)), ("jac_g_r", (3, 3)))
 
-    def eval(self, arg):
-        ev = self._model.evaluate(_point(arg[0]), True)
-        return [ca.DM(ev.acceleration[0]).T, _sym33(ev.gradient[0])]
+    def _values(self, r):
+        ev = self._model.evaluate(r, True)
+        return [ev.acceleration[0], ev.gradient[0].ravel(order="F")]
 
 
 class _FieldCallback(_Base):
@@ -135,9 +157,9 @@ class _FieldCallback(_Base):
 
     _out = (("U", (1, 1)), ("g", (3, 1)))
 
-    def eval(self, arg):
-        ev = self._model.evaluate(_point(arg[0]), False)
-        return [ca.DM(ev.potential[0]), ca.DM(ev.acceleration[0])]
+    def _values(self, r):
+        ev = self._model.evaluate(r, False)
+        return [ev.potential[0], ev.acceleration[0]]
 
     def has_jacobian(self):
         return True
@@ -285,9 +307,10 @@ def _build(body, kind: str, tensor: bool, name: str) -> ca.Function:
             return hit[1]
         if kind == "callback":
             fn, keep = _callback_function(model, name, tensor)
+            _KEEP_ALIVE.append(keep)
         else:
-            fn, keep = _symbolic_function(model, name, tensor), []
-        _REGISTRY[key] = (model, fn, keep)
+            fn = _symbolic_function(model, name, tensor)
+        _REGISTRY[key] = (model, fn)
     return fn
 
 
@@ -342,10 +365,10 @@ def tensor_function(body, kind: str = "callback", *, name: str = "gravity_tensor
 
 
 def release(body=None) -> int:
-    """Forget cached Functions (of ``body``'s model, or all); returns how many.
+    """Forget cached Functions (of ``body``'s model, or all) so the next call rebuilds them; returns how many.
 
-    Only call this when no Function built here is in use any more: callback
-    Functions dereference freed Python objects otherwise.
+    Functions already handed out keep working: the Python callback objects
+    behind them are never freed (a few hundred bytes each).
     """
     with _LOCK:
         if body is None:
