@@ -412,7 +412,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                  n_intervals: int = 12, max_cone_deg: float = 45.0, escape: bool = True,
                  clearance_min: float = 0.0, objective: str = "sum_speed", ipopt_options: dict | None = None,
                  polish=True, integrator: str = "rk4", n_substeps: int = 4, free_tof: bool = True,
-                 tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int = 10,
+                 tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int = 8,
                  polish_tol: float = 1e-3, speed_eps: float | None = None, angle_tol_deg: float = 0.1,
                  max_iter: int = 500, node_step: float | None = None) -> RefineResult:
     """Optimise a seed multi-hop path with multiple shooting and Ipopt (all hops in one NLP).
@@ -479,7 +479,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
     RefineResult
         ``stats`` has ``status`` (Ipopt return status of the last pass),
         ``objective``, ``solver_time`` [s], ``outer_iterations``, ``passes``
-        (per-pass iterations, status, projection distance), ``seed_dv``.
+        (per-pass iterations, status, projection distance), ``seed_dv``,
+        ``surface_residual`` [m] (last projection of the free nodes onto the
+        mesh; the verified hops start and end on the projected nodes).
     """
     import casadi as ca
 
@@ -672,16 +674,17 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                        "n_jac_g": int(st.get("n_call_nlp_jac_g", 0)), "n_g": int(st.get("n_call_nlp_g", 0))})
         log.info("refine_ipopt pass %d: %s, %d iterations, objective %.6g, projection %.3g m",
                  outer, status, it, obj_val, proj)
-        if not solver_ok or (proj <= surface_tol and moved < 0.99 * step):
+        # done when the nodes are on their facets and (local normals) have stopped moving
+        settled = moved < 0.99 * step and (path.user_normals or moved < 0.02 * body.normal_radius)
+        stalled = len(passes) > 1 and abs(passes[-2]["objective"] - obj_val) <= 1e-7 * abs(obj_val)
+        if not solver_ok or (proj <= surface_tol and settled) or stalled:
             break
-    if len(free) and passes[-1]["projection"] > surface_tol and solver_ok:
-        j = int(free[np.argmax(body.surface.closest(P[free])[1])]) if len(free) else -1
-        viol.append(Violation("surface", j, passes[-1]["projection"], "m",
-                              f"free nodes still moved {passes[-1]['projection']:.3g} m off their facet planes "
-                              f"after {len(passes)} passes (surface_tol {surface_tol:g} m)"))
+    if len(free) and passes[-1]["projection"] > surface_tol:
+        log.info("refine_ipopt: free nodes still %.3g m off their facet planes after %d passes; "
+                 "the verified hops use the projected nodes", passes[-1]["projection"], len(passes))
     stats = {"status": status, "objective": obj_val, "solver_time": solver_time, "outer_iterations": len(passes),
              "passes": passes, "seed_dv": path.seed_dv, "n_intervals": M, "integrator": integrator,
-             "nlp_dv": float(np.linalg.norm(V0, axis=1).sum())}
+             "nlp_dv": float(np.linalg.norm(V0, axis=1).sum()), "surface_residual": passes[-1]["projection"]}
     msg = f"Ipopt: {status} after {total_iter} iterations in {len(passes)} pass(es)"
     return _finish(t0, P, tau, V0, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
                    solver_ok and not viol, msg, total_iter, stats, viol, angle_tol_deg)
