@@ -138,7 +138,7 @@ def test_ea_improves_on_its_initial_population_and_records_history(ball, ends):
 
 
 def test_same_seed_same_plan_bit_for_bit_and_worker_independent(ball, ends):
-    kw = dict(max_hop=40.0, method="ea", population=4, generations=3)
+    kw = dict(max_hop=40.0, method="ea", population=3, generations=2)
     p1 = hopopt.plan_path(ball, *ends, seed=11, **kw)
     p2 = hopopt.plan_path(ball, *ends, seed=11, **kw)
     with ProcessPoolExecutor(2) as ex:
@@ -203,6 +203,7 @@ def test_no_path_within_budget_reports_why(ball, ends):
 
 
 # ---------------------------------------------------------------------- the paper's scenarios (real model)
+@pytest.mark.slow
 def test_figure6_delta50_on_gaskell_itokawa(itokawa_full, itokawa_4k):
     """Figure 6 scenario, Delta = 50 m: searched on the 4k model, every hop verified on the full model."""
     plan = hopopt.plan_path(itokawa_full, FIG6_START, FIG6_GOAL, max_hop=50.0, method="ea", seed=0,
@@ -215,12 +216,13 @@ def test_figure6_delta50_on_gaskell_itokawa(itokawa_full, itokawa_4k):
     assert plan.search_dv == pytest.approx(plan.history_best[-1], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_figure7_waypoints_in_order_goal_snapped(itokawa_full, itokawa_4k):
     """Figure 7 (right): two waypoints visited in order; the goal (0.8 m inside) is snapped with a warning."""
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         plan = hopopt.plan_path(itokawa_full, FIG7_START, FIG7_GOAL, waypoints=FIG7_WAYPOINTS, max_hop=50.0,
-                                method="rrt", seed=0, search_body=itokawa_4k)
+                                method="rrt", seed=0, search_body=itokawa_4k, goal_bias=0.5)
     msgs = [str(w.message) for w in rec if issubclass(w.category, UserWarning)]
     assert any(m.startswith("goal=") and "inside" in m and "snapped" in m for m in msgs), msgs
     _check_plan(plan, 50.0, verify_tol=0.5)

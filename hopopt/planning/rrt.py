@@ -54,8 +54,12 @@ TOF_ELEVATION_MARGIN_DEG = 10.0
 TOF_REL_STD = 0.15
 #: draws of tau tried per edge before it is rejected
 TOF_TRIES = 3
-#: a retry after a cone violation multiplies tau by this (steeper arc) instead of a fresh draw
-RETRY_TOF_FACTOR = 1.25
+#: smallest factor on tau of a retry after a cone violation (steeper arc) instead of a fresh draw
+RETRY_TOF_FACTOR = 1.1
+#: a retry aims at this many degrees inside the cone
+RETRY_TARGET_MARGIN_DEG = 6.0
+#: lazy mode: after a failed check, check again once this many vertices were added
+LAZY_RECHECK = 25
 #: shortest tau relative to mu_tau (truncation of the normal draw)
 TOF_MIN_FRACTION = 0.3
 #: search-stage hop solver settings (the final plan is re-solved at the library defaults)
@@ -333,10 +337,13 @@ class HopOracle:
                 return e, e
             if e.v0 is not None and e.success:
                 guess = e.v0
-                cone = max(e.launch_angle, e.landing_angle) > e.cone_max
-                if cone and e.delta_v < e.escape_speed:
-                    # too flat: a longer flight is steeper (flat ground: tan(e) ~ tof^2)
-                    tof = tof * RETRY_TOF_FACTOR
+                worst = max(e.launch_angle, e.landing_angle)
+                if worst > e.cone_max and e.delta_v < e.escape_speed:
+                    # too flat: a longer flight is steeper. Flat ground: tof^2 ~ tan(elevation) = 1/tan(angle
+                    # from the normal), so aim at RETRY_TARGET_MARGIN_DEG inside the cone.
+                    target = max(e.cone_max - math.radians(RETRY_TARGET_MARGIN_DEG), math.radians(10.0))
+                    f = math.sqrt(math.tan(min(worst, math.radians(89.0))) / math.tan(target))
+                    tof = tof * min(max(f, RETRY_TOF_FACTOR), 2.5)
                     continue
             tof = self.sample_tof(rng, r0, rf)
         return None, last
@@ -526,6 +533,7 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
     lazy_state = {"proven": {}, "bad": set(), "tried": 0, "exhausted": False, "last": None,
                   "budget": int(max_edge_checks) if max_edge_checks is not None else 60}
     k_done = 0
+    last_check = 0
     reached = False
     for k in range(int(iterations)):
         k_done = k + 1
@@ -541,14 +549,15 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
             nodes.append(r_new)
             parent.append(i_near)
             nn.add(r_new)
-            if float(np.linalg.norm(r_new - goal)) <= delta:
-                reached = True
-            if reached and (stop_at_goal or k == iterations - 1):
+            near_goal = float(np.linalg.norm(r_new - goal)) <= delta
+            reached |= near_goal
+            due = near_goal or len(nodes) - last_check >= LAZY_RECHECK or k == iterations - 1
+            if reached and due and (stop_at_goal or k == iterations - 1):
                 # lazy check; on failure keep growing the tree (proven/bad edges are remembered)
+                last_check = len(nodes)
                 out = _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, lazy_state, verify, k_done, t0)
                 if out.success or lazy_state["exhausted"]:
                     return out
-                reached = False
             continue
         # eager: the hop must be admissible before the vertex exists
         tried += 1
