@@ -240,7 +240,7 @@ def test_compare_detects_a_bad_field(itokawa_1k):
 
 # ------------------------------------------------------------------------------------------ bad input
 def test_inside_points_fall_back_to_exact(itokawa_4k):
-    fast = itokawa_4k.with_gravity("fast")
+    fast = itokawa_4k.with_gravity("fast", on_inside="exact")
     p, f = itokawa_4k.sample_surface(20, seed=11)
     inside = p - itokawa_4k.mesh.face_normals[f] * 2.0
     outside = p + itokawa_4k.mesh.face_normals[f] * 2.0
@@ -255,8 +255,9 @@ def test_inside_points_fall_back_to_exact(itokawa_4k):
     assert rel(ev.acceleration[:20], ex.acceleration[:20]).max() < 1e-2
 
 
-def test_inside_points_on_the_tree_when_asked(itokawa_4k):
-    fast = itokawa_4k.with_gravity("fast", on_inside="fast")
+def test_inside_points_on_the_tree_by_default(itokawa_4k):
+    fast = itokawa_4k.with_gravity("fast")
+    assert fast.gravity.on_inside == "fast"
     rng = np.random.default_rng(14)
     p, f = itokawa_4k.sample_surface(300, seed=14)
     pts = p - itokawa_4k.mesh.face_normals[f] * rng.uniform(0.5, 30.0, 300)[:, None]

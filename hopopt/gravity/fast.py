@@ -53,13 +53,14 @@ Validity and bad input
 ----------------------
 The traversal also returns the solid-angle sum (0 outside, 4 pi inside,
 2 pi on a facet), which classifies each point at no extra cost. Points inside
-the body (sum > 3 pi) are evaluated with the exact polyhedral field by default
-(``on_inside="exact"``; counted in :attr:`FastGravity.fallbacks` and logged),
-raise ``ValueError`` with ``on_inside="raise"``, or stay on the tree with
-``on_inside="fast"`` (the identities hold inside too and the measured error is
-the same; worth it for shooting solvers whose Newton iterates pass through
-terrain: ``solve_hop`` evaluated ~19 % of its points inside the body and ran
-3x faster with it). Points within ``surface_tol`` of a facet count as on the
+the body (sum > 3 pi) stay on the tree by default (``on_inside="fast"``: the
+identities hold inside too and the measured error is the same, median 1e-4, max
+4e-4 at 0-40 m depth), are evaluated with the exact polyhedral field with
+``on_inside="exact"`` (counted in :attr:`FastGravity.fallbacks` and logged), or
+raise ``ValueError`` with ``on_inside="raise"``. The tree is the default
+because shooting solvers' Newton iterates pass through terrain: ``solve_hop``
+evaluated ~19 % of its points inside the body and ran 6x faster than with the
+exact fallback. Points within ``surface_tol`` of a facet count as on the
 surface (never inside), so round-off on launch and landing points does not
 trigger the fallback. Everywhere outside, however far, is valid. Non-finite or
 wrongly shaped input raises ``ValueError``.
@@ -198,10 +199,10 @@ class FastGravity(GravityModel):
         switch (``blend=0``) every acceptance change is a small jump in g and
         DOP853 at rtol 1e-10 took ~15x more steps.
     on_inside : {"exact", "fast", "raise"}
-        Points inside the body: evaluate them with the exact polyhedral field
-        (default), with the tree like exterior points (``"fast"``: the
-        identities above hold inside too, and the measured error there is the
-        same, ~1e-4), or raise ``ValueError``.
+        Points inside the body: evaluate them with the tree like exterior
+        points (default ``"fast"``: the identities above hold inside too, and
+        the measured error there is the same, ~1e-4), with the exact polyhedral
+        field (``"exact"``), or raise ``ValueError`` (``"raise"``).
     surface_tol : float [m], default :data:`DEFAULT_SURFACE_TOL`
         Points within this distance of a facet (either side) count as on the
         surface: evaluated by the tree, never "inside", Laplacian -2 pi G rho.
@@ -232,7 +233,7 @@ class FastGravity(GravityModel):
     name = "fast"
 
     def __init__(self, body, *, theta: float = DEFAULT_THETA, order: int = DEFAULT_ORDER,
-                 leaf_size: int = DEFAULT_LEAF_SIZE, eps: float = DEFAULT_EPS, on_inside: str = "exact",
+                 leaf_size: int = DEFAULT_LEAF_SIZE, eps: float = DEFAULT_EPS, on_inside: str = "fast",
                  surface_tol: float = DEFAULT_SURFACE_TOL, blend: float = DEFAULT_BLEND, threads: int | None = None):
         try:
             theta = float(theta)
