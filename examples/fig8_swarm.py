@@ -173,6 +173,23 @@ def main(argv=None) -> int:
         print(summary)
         with open(out / "fig8_table.md", "a") as fh:
             fh.write(f"\n{summary}\n")
+        with open(out / "fig8_hops.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["iteration", "rover", "distance_m", "admissible", "tof_s", "delta_v_mps",
+                        "launch_angle_deg", "landing_angle_deg", "clearance_m", "attempts"])
+            for h in tried:
+                hp = h.hop
+                w.writerow([h.iteration, h.rover, f"{h.distance:.3f}", h.admissible, f"{h.tof:.1f}",
+                            f"{h.delta_v:.5f}", f"{np.degrees(hp.launch_angle):.1f}" if hp else "",
+                            f"{np.degrees(hp.landing_angle):.1f}" if hp else "",
+                            f"{hp.clearance:.3f}" if hp else "", " | ".join(h.attempts)])
+        reasons = {}
+        for h in tried:
+            if not h.admissible:
+                key = h.attempts[-1].split(": ", 1)[-1].split(" ")[0:2] if h.attempts else ["none"]
+                reasons[" ".join(key)] = reasons.get(" ".join(key), 0) + 1
+        if reasons:
+            print("skipped hops, last rejection:", reasons)
 
     # ------------------------------------------------------------ panels
     mesh = display_mesh(body, real, args.fast)

@@ -90,7 +90,9 @@ from ._validate import as_points, positive
 log = logging.getLogger(__name__)
 
 #: Launch elevations above the local horizon [deg] tried, in order, for the automatic transfer time.
-AUTO_TOF_ELEVATIONS_DEG = (60.0, 52.0, 68.0, 75.0)
+#: Longer (steeper) hops bring both the launch and the landing direction closer to the normal on
+#: sloping ground; the last, shallower one lowers the launch speed when a hop would escape.
+AUTO_TOF_ELEVATIONS_DEG = (60.0, 68.0, 75.0, 80.0, 84.0, 52.0)
 #: Number of random initial layouts drawn before giving up.
 MAX_LAYOUT_DRAWS = 50
 #: Shortest distance used in the repulsion (coincident rovers) [m].
