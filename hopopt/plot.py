@@ -332,6 +332,7 @@ def plot_hops(body, hops, ax=None, *, color_by: str | None = None, max_faces: in
             traces += [_markers(starts, "launch", "limegreen"), _markers(ends, "landing", "black")]
         return _plotly_figure(traces, title)
     fig, ax = _new_axes(ax)
+    ax.computed_zorder = False  # arcs and markers above the mesh (mplot3d's depth sort hides them)
     _draw_mesh(ax, dm, alpha=mesh_alpha)
     pts = [dm.vertices]
     for i, h in enumerate(hops):
