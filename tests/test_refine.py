@@ -1,0 +1,231 @@
+"""Multi-hop refinement (multiple-shooting Ipopt and SCP) against closed-form optima.
+
+Known optimum: on a non-rotating sphere with point-mass gravity GM, a hop from
+radius R to radius R across a central angle phi has (Lambert minimum-energy
+ellipse, a_min = s/2 with s = R (1 + sin(phi/2))) the smallest launch speed
+
+    v^2 = (GM/R) 2 sin(phi/2) / (1 + sin(phi/2)),
+
+launched at 45 deg + phi/4 from the vertical (the velocity is the external
+bisector of the directions to the two foci, the empty one on the chord). So on a
+sphere the 45 deg cone is always active; with the cone active at theta = 45 deg
+the conic through both points gives tan(phi/2) = nu s c / (1 - nu c^2), nu = v^2 R/GM,
+s, c = sin, cos of the 45 deg elevation:
+
+    v^2 = (GM/R) 2 tan(phi/2) / (1 + tan(phi/2)).
+
+The minimum speed is concave in phi (~sqrt(phi)), so two hops from rest cost
+more than one and the symmetric split of a 2-hop path is a saddle, not the
+optimum: with a chord limit max_hop = 2 R sin(theta_D/2) < full chord the
+optimum puts the free node at the lens tip, hops theta_D and phi - theta_D.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hopopt import bodies
+from hopopt.planning.refine import RefineResult, Violation, refine_ipopt
+from hopopt.planning.scp import refine_scp
+
+R = 100.0
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return bodies.sphere(R, 5).with_gravity("point_mass")
+
+
+def v_min(gm, phi):
+    s = np.sin(phi / 2)
+    return np.sqrt(gm / R * 2 * s / (1 + s))
+
+
+def v_cone45(gm, phi):
+    t = np.tan(phi / 2)
+    return np.sqrt(gm / R * 2 * t / (1 + t))
+
+
+def vertex_pair(body, angle_deg):
+    """Two mesh vertices (on the sphere) about ``angle_deg`` apart, their unit radials and exact angle."""
+    V = body.mesh.vertices
+    u = V / np.linalg.norm(V, axis=1)[:, None]
+    ang = np.degrees(np.arccos(np.clip(u @ u[0], -1, 1)))
+    j = int(np.argmin(abs(ang - angle_deg)))
+    return V[[0, j]], u[[0, j]], np.radians(ang[j])
+
+
+def test_closed_forms_consistent():
+    """The two closed forms agree with a brute-force minimum over the elevation (nu(beta))."""
+    gm, phi = 1.0, np.radians(40.0)
+    t = np.tan(phi / 2)
+    beta = np.linspace(0.01, np.pi / 2 - 0.01, 200001)  # elevation above the horizon
+    nu = t / (np.cos(beta) * (np.sin(beta) + t * np.cos(beta)))
+    k = np.argmin(nu)
+    assert np.sqrt(nu[k] * gm / R) == pytest.approx(v_min(gm, phi), rel=1e-8)
+    assert np.degrees(np.pi / 2 - beta[k]) == pytest.approx(45 + np.degrees(phi) / 4, abs=1e-3)
+    nu45 = t / (np.cos(np.pi / 4) * (np.sin(np.pi / 4) + t * np.cos(np.pi / 4)))
+    assert np.sqrt(nu45 * gm / R) == pytest.approx(v_cone45(gm, phi), rel=1e-12)
+
+
+@pytest.mark.parametrize("cone, which", [(60.0, "free"), (45.0, "cone")])
+def test_ipopt_single_hop_closed_form(sphere, cone, which):
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    ref = v_min(sphere.gm, phi) if which == "free" else v_cone45(sphere.gm, phi)
+    if which == "free":  # the optimal launch angle 45 + phi/4 lies inside the cone
+        assert 45 + np.degrees(phi) / 4 < cone - 2
+    res = refine_ipopt(sphere, nodes, [3000.0], max_cone_deg=cone, normals=radial, polish=sphere)
+    assert isinstance(res, RefineResult)
+    assert res.success, res.message
+    assert res.total_dv == pytest.approx(ref, rel=1e-6)
+    assert res.total_dv < res.stats["seed_dv"]
+    h = res.hops[0]
+    assert h.success and h.miss < 1e-3
+    theta = np.degrees(np.arccos(h.v0 @ radial[0] / np.linalg.norm(h.v0)))
+    expect = 45 + np.degrees(phi) / 4 if which == "free" else 45.0
+    assert theta == pytest.approx(expect, abs=0.02)
+    # Ipopt statistics are reported
+    assert res.iterations > 0 and res.stats["status"] == "Solve_Succeeded"
+    assert res.stats["solver_time"] > 0 and res.wall_time >= res.stats["solver_time"]
+    assert res.violations == []
+
+
+def test_ipopt_two_hop_free_node_lens_tip(sphere):
+    nodes, radial, phi = vertex_pair(sphere, 60.0)
+    theta_d = 0.6 * phi
+    delta = 2 * R * np.sin(theta_d / 2)
+    ref = v_min(sphere.gm, theta_d) + v_min(sphere.gm, phi - theta_d)
+    sym = 2 * v_min(sphere.gm, phi / 2)
+    assert sym > ref  # the symmetric split is not the optimum
+    u0, u1 = radial
+    ax = np.cross(u0, u1)
+    ax /= np.linalg.norm(ax)
+    mid = (u0 * np.cos(phi / 2) + np.cross(ax, u0) * np.sin(phi / 2)) * R + 5 * ax  # symmetric, off the arc
+    mid = sphere.closest_point(mid)[0]
+    res = refine_ipopt(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0], max_cone_deg=60.0,
+                       max_hop=delta, polish=sphere)
+    assert res.success, res.message
+    # facets sag ~1e-4 R below the sphere: the mesh optimum is within 1e-4 of the sphere's
+    assert res.total_dv == pytest.approx(ref, rel=1e-4)
+    m = res.nodes[1]
+    a0 = np.degrees(np.arccos(u0 @ m / np.linalg.norm(m)))
+    a1 = np.degrees(np.arccos(u1 @ m / np.linalg.norm(m)))
+    assert sorted([a0, a1]) == pytest.approx(sorted([np.degrees(theta_d), np.degrees(phi - theta_d)]), abs=0.05)
+    assert abs(m @ ax) < 0.2  # back on the great circle
+    assert all(h.success and h.clearance > 0 and np.degrees(h.launch_angle) < 60.1 for h in res.hops)
+    assert sphere.signed_height(m) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_scp_single_hop_cone_active(sphere):
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    res = refine_scp(sphere, nodes, [3000.0], normals=radial, polish=sphere)
+    assert res.success, res.message
+    assert res.total_dv == pytest.approx(v_cone45(sphere.gm, phi), rel=1e-6)
+    assert res.stats["status"] == "converged" and res.stats["accepted"] > 0
+    assert res.stats["max_miss"] < 1e-4
+
+
+def test_scp_single_hop_free_cone_approaches(sphere):
+    """Inside the cone the SCP subproblem is linear in tof: slower (linear) convergence, still close."""
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    res = refine_scp(sphere, nodes, [3000.0], max_cone_deg=60.0, normals=radial, polish=sphere, max_iter=40)
+    ref = v_min(sphere.gm, phi)
+    assert ref <= res.total_dv < res.stats["seed_dv"]
+    assert res.total_dv == pytest.approx(ref, rel=1.5e-2)
+
+
+def _perturbed_path(body, n_hops, seed):
+    rng = np.random.default_rng(seed)
+    V = body.mesh.vertices
+    a, c = V[0], body.closest_point(np.array([R * 0.2, R * 0.9, R * 0.3]))[0]
+    pts = [a]
+    for k in range(1, n_hops):
+        p = a + (c - a) * k / n_hops
+        p = p / np.linalg.norm(p) * R + rng.normal(0, 4.0, 3)
+        pts.append(body.closest_point(p)[0])
+    pts.append(c)
+    tofs = rng.uniform(900.0, 1600.0, n_hops)
+    return np.stack(pts), tofs
+
+
+@pytest.mark.parametrize("method", ["ipopt", "scp"])
+def test_refinement_beats_perturbed_seed(sphere, method):
+    nodes, tofs = _perturbed_path(sphere, 3, seed=7)
+    chords = np.linalg.norm(np.diff(nodes, axis=0), axis=1)
+    max_hop = 1.15 * chords.max()
+    f = refine_ipopt if method == "ipopt" else refine_scp
+    res = f(sphere, nodes, tofs, max_hop=max_hop, polish=sphere)
+    assert res.success, res.message
+    assert res.total_dv < 0.97 * res.stats["seed_dv"]
+    assert len(res.hops) == 3
+    for h in res.hops:  # cones within the reporting tolerance (0.1 deg) of 45 deg
+        assert h.success and h.clearance > 0 and not h.escapes
+        assert max(np.degrees(h.launch_angle), np.degrees(h.landing_angle)) < 45.1
+    assert np.allclose(res.nodes[[0, -1]], nodes[[0, -1]])
+    assert np.linalg.norm(np.diff(res.nodes, axis=0), axis=1).max() <= max_hop * (1 + 1e-6)
+    assert res.total_dv == pytest.approx(sum(h.delta_v for h in res.hops), rel=1e-12)
+
+
+def test_waypoint_stays_fixed(sphere):
+    nodes, tofs = _perturbed_path(sphere, 3, seed=11)
+    mask = np.array([True, True, False, True])
+    res = refine_scp(sphere, nodes, tofs, waypoint_mask=mask, polish=False, max_hop=80.0, max_iter=8)
+    assert res.hops == []
+    assert np.array_equal(res.nodes[1], nodes[1])
+    assert not np.array_equal(res.nodes[2], nodes[2])
+
+
+def test_infeasible_fixed_nodes_named(sphere):
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    res = refine_ipopt(sphere, nodes, [2000.0], max_hop=30.0, polish=sphere, normals=radial)
+    assert not res.success
+    names = {(v.name, v.hop, v.stage) for v in res.violations}
+    assert ("max_hop", 0, "input") in names
+    v = next(v for v in res.violations if v.stage == "input")
+    assert isinstance(v, Violation) and v.amount == pytest.approx(np.linalg.norm(nodes[1] - nodes[0]) - 30.0)
+    assert "max_hop" in res.message
+
+
+def test_infeasible_free_node_ipopt_reports(sphere):
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    mid = sphere.closest_point(0.5 * (nodes[0] + nodes[1]))[0]
+    res = refine_ipopt(sphere, np.stack([nodes[0], mid, nodes[1]]), [1500.0, 1500.0], max_hop=12.0,
+                       polish=sphere, max_outer=1)
+    assert not res.success
+    assert "Infeasible" in res.stats["status"]
+    hit = {v.hop for v in res.violations if v.name == "max_hop" and v.stage == "nlp"}
+    assert hit == {0, 1}
+
+
+def test_bad_input(sphere):
+    nodes, radial, _ = vertex_pair(sphere, 40.0)
+    with pytest.raises(ValueError, match="tofs"):
+        refine_ipopt(sphere, nodes, [1.0, 2.0])
+    with pytest.raises(ValueError, match="nodes"):
+        refine_ipopt(sphere, nodes[:1], [])
+    with pytest.raises(ValueError, match="off the surface"):
+        refine_scp(sphere, np.stack([nodes[0], nodes[1] * 1.5]), [1000.0])
+    with pytest.raises(ValueError, match="max_cone_deg"):
+        refine_ipopt(sphere, nodes, [1000.0], max_cone_deg=95)
+    with pytest.raises(ValueError, match="objective"):
+        refine_scp(sphere, nodes, [1000.0], objective="time")
+    with pytest.raises(ValueError, match="integrator"):
+        refine_ipopt(sphere, nodes, [1000.0], integrator="euler")
+
+
+@pytest.mark.slow
+def test_itokawa_scp_beats_seed(itokawa_1k):
+    from hopopt.hop import solve_hop
+
+    b = itokawa_1k
+    rng = np.random.default_rng(3)
+    a = b.closest_point(np.array([-150.0, 20, 60]))[0]
+    c = b.closest_point(np.array([30.0, -60, 60]))[0]
+    pts = [a] + [b.closest_point(a + (c - a) * k / 3 + rng.normal(0, 6, 3))[0] for k in (1, 2)] + [c]
+    nodes, tofs = np.stack(pts), np.array([900.0, 1400.0, 1100.0])
+    seed = [solve_hop(b, nodes[i], nodes[i + 1], tofs[i]) for i in range(3)]
+    res = refine_scp(b, nodes, tofs, v0=np.stack([h.v0 for h in seed]), max_hop=80.0)
+    assert res.success, res.message
+    assert res.total_dv < 0.95 * sum(h.delta_v for h in seed)
+    assert all(h.admissible and h.fidelity == "exact" for h in res.hops)
