@@ -119,3 +119,29 @@ def test_bad_on_failure(rotating_point_mass):
     v = rotating_point_mass.mesh.vertices
     with pytest.raises(ValueError, match="on_failure"):
         solve_hop(rotating_point_mass, v[0], v[1], 3600.0, on_failure="ignore")
+
+
+@pytest.fixture(scope="module")
+def fig2_fast_hops(itokawa_full):
+    fast = itokawa_full.with_gravity("fast")
+    return fast, [solve_hop(fast, FIG2_R0, FIG2_RF, t * 3600.0, clearance=False) for t in FIG2_TOF_H]
+
+
+def test_fig2_on_fast_field_lands_within_1m_on_exact(fig2_fast_hops, itokawa_full):
+    from hopopt.dynamics import propagate
+
+    _, hops = fig2_fast_hops
+    for h in hops:
+        assert h.fidelity == "fast"
+        end = propagate(itokawa_full, FIG2_R0, h.v0, h.tof).final_state[:3]
+        assert np.linalg.norm(end - FIG2_RF) <= 1.0
+
+
+def test_fig2_two_stage_polish_within_1cm(fig2_fast_hops, itokawa_full):
+    fast, hops = fig2_fast_hops
+    for h in hops:
+        p = solve_hop(fast, FIG2_R0, FIG2_RF, h.tof, guess=h.v0, polish_with=itokawa_full, clearance=False)
+        assert p.fidelity == "fast+exact"
+        assert p.polish_iterations >= 1  # the fast field alone misses by centimetres
+        assert p.miss <= 1e-3
+        assert p.verify() <= 0.01
