@@ -251,3 +251,21 @@ def test_inadmissible_hops_are_skipped_with_reason(sphere):
     np.testing.assert_array_equal(res.moves, 0.0)
     np.testing.assert_array_equal(res.positions[1], res.positions[0])
     assert "skipped" in res.message
+
+
+@pytest.mark.slow
+def test_fig8_example_runs(tmp_path, itokawa_4k):
+    """The Figure 8 example (--fast, 3 iterations) writes its PNGs and table."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "fig8_swarm.py"
+    spec = importlib.util.spec_from_file_location("fig8_swarm", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rc = mod.main(["--fast", "--iterations", "3", "--out", str(tmp_path)])
+    assert rc == 0
+    for name in ("fig8_panels.png", "fig8_coverage.png", "fig8_table.csv", "fig8_table.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = (tmp_path / "fig8_table.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 4
