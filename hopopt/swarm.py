@@ -459,7 +459,9 @@ def random_layout(body, n_rovers: int, comm_range: float, min_degree: int, *, pa
             return pts
     raise ValueError(f"no random layout of {n_rovers} rovers within patch_radius={radius:g} m gave every rover "
                      f"min_degree={min_degree} links (comm_range={comm_range:g} m) in {MAX_LAYOUT_DRAWS} draws; "
-                     "reduce patch_radius, raise comm_range or pass initial=")
+                     "reduce patch_radius, raise comm_range or pass initial="
+                     + (f" (line_of_sight=True with antenna_height={antenna_height:g} m: rough terrain blocks "
+                        "many links; raise antenna_height)" if line_of_sight else ""))
 
 
 def _check_reachable(p: np.ndarray, comm_range: float, min_degree: int, iterations: int, max_hop: float) -> None:
