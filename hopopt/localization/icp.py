@@ -162,8 +162,15 @@ def estimate_normals(points, radius: float, *, max_neighbors: int = 30, tree: cK
     if n == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
     tree = cKDTree(p) if tree is None else tree
+    return _normals_at(p, tree, None, radius, max_neighbors, min_neighbors, min_planarity)
+
+
+def _normals_at(p, tree, which, radius, max_neighbors=30, min_neighbors=5, min_planarity=0.05):
+    """PCA normals of the points ``p[which]`` (all when None) from neighbours in ``tree`` within ``radius``."""
+    n = len(p)
+    q = p if which is None else p[which]
     k = int(min(max_neighbors, n))
-    d, idx = tree.query(p, k=k, distance_upper_bound=radius, workers=-1)
+    d, idx = tree.query(q, k=k, distance_upper_bound=radius, workers=-1)
     if k == 1:
         d, idx = d[:, None], idx[:, None]
     m = np.isfinite(d)
@@ -316,10 +323,13 @@ class PreparedCloud:
         Downsampling voxel; None keeps every point.
     normal_radius : float [m], optional
         PCA radius of the normals, default 3 voxels (or 3 median point spacings).
+    sparse_radius_factor : float
+        Points without a plane within ``normal_radius`` (sparse regions, single scan rings) retry
+        with this many times the radius; 1 disables the retry.
     """
 
     def __init__(self, points, voxel_size: float | None = None, normal_radius: float | None = None,
-                 name: str = "points"):
+                 name: str = "points", sparse_radius_factor: float = 3.0):
         p = _check_cloud(points, name)
         self.raw_size = len(p)
         if voxel_size is not None:
@@ -335,13 +345,20 @@ class PreparedCloud:
             voxel_size = spacing if spacing > 0 else 1.0
         self.voxel_size = float(voxel_size)
         self.normal_radius = float(normal_radius) if normal_radius is not None else 3.0 * self.voxel_size
+        self.sparse_radius_factor = float(sparse_radius_factor)
         self._normals = None
 
     @property
     def normals(self) -> tuple[np.ndarray, np.ndarray]:
         """(normals (n, 3), valid (n,)) computed on first use."""
         if self._normals is None:
-            self._normals = estimate_normals(self.points, self.normal_radius, tree=self.tree)
+            nrm, ok = estimate_normals(self.points, self.normal_radius, tree=self.tree)
+            bad = np.flatnonzero(~ok)
+            if self.sparse_radius_factor > 1 and len(bad):
+                # sparse regions (far from the sensor, single scan rings): retry with a wider radius
+                n2, ok2 = _normals_at(self.points, self.tree, bad, self.sparse_radius_factor * self.normal_radius)
+                nrm[bad[ok2]], ok[bad[ok2]] = n2[ok2], True
+            self._normals = (nrm, ok)
         return self._normals
 
     def __len__(self) -> int:
