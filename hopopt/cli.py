@@ -346,6 +346,8 @@ def hop(body: str = BodyArg,
                 typer.echo(f"  wrote {f}")
         if not h.success:
             raise CLIError(f"hop solver failed: {h.message}")
+        if not h.admissible:
+            _notice("the hop converged but is not admissible: " + "; ".join(h.violations))
 
     _run(go)
 

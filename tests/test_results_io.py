@@ -1,0 +1,175 @@
+"""Result files: exact round trips of HopResult, PlanResult, SwarmResult (JSON + NPZ), and failures."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from hopopt import bodies, solve_hop
+from hopopt.hop import HopResult
+from hopopt.io.results import INLINE_MAX, ResultFileError, load_result, save_result
+from hopopt.planning import PlanResult
+from hopopt.swarm import SwarmHop, SwarmResult
+
+
+@pytest.fixture(scope="module")
+def small_body():
+    return bodies.sphere(100, 2, rotation_period=12 * 3600).with_gravity("point_mass")
+
+
+@pytest.fixture(scope="module")
+def hops(small_body):
+    p, _ = small_body.sample_surface(3, seed=4)
+    return [solve_hop(small_body, p[0], p[1], 1800.0), solve_hop(small_body, p[1], p[2], 1500.0)]
+
+
+def assert_same(a, b, path="result"):
+    """Field-by-field exact equality (bitwise for floats and arrays, same types)."""
+    assert type(a) is type(b), f"{path}: {type(a)} != {type(b)}"
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            if f.name.startswith("_") or not f.repr:
+                continue
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{path}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+        if a.dtype == object:
+            for i, (x, y) in enumerate(zip(a.ravel(), b.ravel(), strict=True)):
+                assert_same(x, y, f"{path}[{i}]")
+        else:
+            assert a.tobytes() == b.tobytes(), f"{path}: arrays differ"
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), f"{path}: lengths differ"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, dict):
+        assert list(a) == list(b), f"{path}: keys {list(a)} != {list(b)}"
+        for k in a:
+            assert_same(a[k], b[k], f"{path}[{k!r}]")
+    elif isinstance(a, float):
+        assert np.float64(a).tobytes() == np.float64(b).tobytes(), f"{path}: {a!r} != {b!r}"
+    elif isinstance(a, complex):
+        assert (a.real, a.imag) == (b.real, b.imag) or np.isnan([a.real, a.imag]).any()
+    else:
+        assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+def test_hop_round_trip_is_exact(hops, tmp_path):
+    h = hops[0]
+    assert h.success and len(h.t) > 5
+    files = save_result(h, tmp_path / "hop")
+    assert [f.name for f in files] == ["hop.json", "hop.npz"]
+    back = load_result(tmp_path / "hop.json")
+    assert isinstance(back, HopResult)
+    assert_same(h, back)
+    assert back.delta_v == h.delta_v and back.admissible == h.admissible
+    # small vectors are readable in the JSON; the trajectory is in the NPZ
+    doc = json.loads((tmp_path / "hop.json").read_text())
+    fields = doc["result"]["fields"]
+    assert fields["r0"]["__ndarray__"] == "inline" and fields["r0"]["data"] == h.r0.tolist()
+    assert fields["states"]["__ndarray__"] == "npz" and fields["states"]["shape"] == list(h.states.shape)
+    assert doc["type"] == "hopopt.hop:HopResult"
+
+
+def test_loaded_hop_has_no_dense_output_but_keeps_states(hops, tmp_path):
+    save_result(hops[0], tmp_path / "h.json")
+    back = load_result(tmp_path / "h")  # suffix optional
+    with pytest.raises(RuntimeError, match="no dense trajectory"):
+        back.state_at(1.0)
+    assert np.array_equal(back.states[-1, :3], hops[0].states[-1, :3])
+
+
+def test_non_finite_and_unusual_values(hops, tmp_path):
+    h = dataclasses.replace(hops[0], clearance=float("inf"), miss=float("nan"),
+                            v0_guess=np.array([np.nan, -np.inf, 5e-324]),
+                            history=[1.0, float("-inf"), 0.1 + 0.2])
+    save_result(h, tmp_path / "h.json")
+    text = (tmp_path / "h.json").read_text()
+    json.loads(text)  # strict JSON: no bare NaN/Infinity
+    assert "NaN" not in text and "Infinity" not in text
+    back = load_result(tmp_path / "h.json")
+    assert back.clearance == float("inf") and np.isnan(back.miss)
+    assert np.isnan(back.v0_guess[0]) and back.v0_guess[1] == -np.inf and back.v0_guess[2] == 5e-324
+    assert back.history[2] == 0.1 + 0.2
+
+
+def _plan(hops):
+    nodes = np.stack([hops[0].r0, hops[0].rf, hops[1].rf])
+    return PlanResult(hops=list(hops), nodes=nodes, tofs=np.array([h.tof for h in hops]),
+                      total_dv=sum(h.delta_v for h in hops), margins={"escape": np.array([0.1, 0.2])},
+                      success=True, message="ok", method="ea", timings={"rrt": 0.5, "total": 1.25},
+                      history_best=np.linspace(1, 0.5, 100), history_mean=np.linspace(2, 1, 100),
+                      hops_solved=42, gravity_evaluations=12345, legs=[(0, 2)], refined_dv=None,
+                      stage_results={"rrt": ["not stored"]})
+
+
+def test_plan_round_trip(hops, tmp_path):
+    p = _plan(hops)
+    save_result(p, tmp_path / "plan.json")
+    back = load_result(tmp_path / "plan.json")
+    assert isinstance(back, PlanResult) and isinstance(back.hops[1], HopResult)
+    assert_same(p, back)
+    assert back.legs == [(0, 2)] and isinstance(back.legs[0], tuple)
+    assert back.stage_results == {}  # repr=False internals are not stored by default
+    save_result(p, tmp_path / "plan_all.json", internals=True)
+    assert load_result(tmp_path / "plan_all.json").stage_results == {"rrt": ["not stored"]}
+
+
+def test_swarm_round_trip_with_mixed_types(hops, tmp_path):
+    rng = np.random.default_rng(0)
+    T, N = 3, 5
+    sh = SwarmHop(iteration=1, rover=2, r_from=hops[0].r0, r_to=hops[0].rf, distance=12.5, admissible=True,
+                  hop=hops[0], tof=1800.0, delta_v=hops[0].delta_v, landing_speed=0.01, attempts=["a", "b"])
+    r = SwarmResult(
+        positions=rng.normal(size=(T + 1, N, 3)), links=[np.array([[0, 1], [1, 2]]), np.empty((0, 2), int),
+                                                         np.arange(200).reshape(100, 2), np.array([[3, 4]])],
+        degree=rng.integers(0, 4, size=(T + 1, N)), components=np.array([1, 2, 1, 1]),
+        coverage=rng.random(T + 1), coverage_fraction=rng.random(T + 1).astype(np.float32),
+        moves=rng.random((T, N)), forces=rng.normal(size=(T, N, 3)), backtracks=-np.ones((T, N), int),
+        hops=[[sh], [], []], delta_v=None, degree_reached=None, success=False, message="partial",
+        n_iterations=T, wall_time=0.5, body_area=1e5,
+        params={"seed": 3, "pair": (1, 2.5), 7: "int key", "f32": np.float32(1.5), "z": 1 + 2j,
+                "i16": np.arange(5, dtype=np.int16), "flags": np.array([True, False]),
+                "big": np.arange(10 * INLINE_MAX),
+                "names": np.array(["a", "bc"]), "nested": {"deep": [np.float64(0.1), None]}})
+    save_result(r, tmp_path / "swarm.json")
+    back = load_result(tmp_path / "swarm.json")
+    assert_same(r, back)
+    assert isinstance(back.params["f32"], np.float32) and back.params["z"] == 1 + 2j
+    assert 7 in back.params and back.params["pair"] == (1, 2.5)
+    assert back.hop_results[0].miss == hops[0].miss
+
+
+def test_failures_are_explicit(hops, tmp_path):
+    with pytest.raises(TypeError, match="dataclass instance"):
+        save_result({"a": 1}, tmp_path / "x.json")
+    with pytest.raises(TypeError, match="HopResult.message"):
+        save_result(dataclasses.replace(hops[0], message=object()), tmp_path / "bad.json")
+    with pytest.raises(FileNotFoundError):
+        load_result(tmp_path / "absent.json")
+    (tmp_path / "other.json").write_text('{"hello": 1}')
+    with pytest.raises(ResultFileError, match="not a hopopt result"):
+        load_result(tmp_path / "other.json")
+    save_result(hops[0], tmp_path / "h.json")
+    (tmp_path / "h.npz").unlink()
+    with pytest.raises(ResultFileError, match="missing"):
+        load_result(tmp_path / "h.json")
+    doc = {"format": "hopopt-result", "version": 1, "npz": None,
+           "result": {"__dataclass__": "os:PathLike", "fields": {}}}
+    (tmp_path / "evil.json").write_text(json.dumps(doc))
+    with pytest.raises(ResultFileError, match="refusing"):
+        load_result(tmp_path / "evil.json")
+
+
+def test_resave_without_arrays_removes_stale_npz(tmp_path):
+    from hopopt.localization.track import LaunchError
+
+    obj = LaunchError(speed=0.05, direction_deg=1.0 / 3.0)
+    (tmp_path / "e.npz").write_bytes(b"stale")
+    files = save_result(obj, tmp_path / "e.json")
+    assert files == [tmp_path / "e.json"] and not (tmp_path / "e.npz").exists()
+    back = load_result(tmp_path / "e.json")
+    assert isinstance(back, LaunchError) and back.direction_deg == 1.0 / 3.0
