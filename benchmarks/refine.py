@@ -15,7 +15,12 @@ import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hopopt import bodies  # noqa: E402
-from hopopt.planning.refine import _cvodes_function, _rk4_function, refine_ipopt  # noqa: E402
+from hopopt.planning.refine import (  # noqa: E402
+    _cvodes_function,
+    _rk4_callback_function,
+    _rk4_function,
+    refine_ipopt,
+)
 from hopopt.planning.scp import refine_scp  # noqa: E402
 
 
@@ -49,7 +54,8 @@ def main():
     x0 = np.tile(np.array([100.0, 0, 0, 0.03, 0.03, 0.0])[:, None], (1, n))
     dt = np.full((1, n), 100.0)
     rows = []
-    fns = {"rk4 batched callback (default)": _rk4_function(b, n, 4)[0],
+    fns = {"rk4 NumPy callback + discrete STM (default)": _rk4_callback_function(b, n, 4)[0],
+           "rk4 CasADi graph, batched gravity callback": _rk4_function(b, n, 4)[0],
            "rk4 per-point callback": per_point_rk4(b, n, 4),
            "cvodes per interval": _cvodes_function(b, n)[0]}
     ref = None
@@ -75,7 +81,8 @@ def main():
     ref45 = np.sqrt(b.gm / 100.0 * 2 * t / (1 + t))
     print(f"\n1 hop, phi {np.degrees(phi):.2f} deg, 45-deg cone active, closed form {ref45:.6f} m/s")
     print(f"{'method':14s} {'rel. error':>11s} {'iters':>6s} {'wall [s]':>9s}")
-    for name, f, kw in (("ipopt rk4", refine_ipopt, {}), ("ipopt cvodes", refine_ipopt, {"integrator": "cvodes"}),
+    for name, f, kw in (("ipopt rk4", refine_ipopt, {}), ("ipopt rk4_graph", refine_ipopt, {"integrator": "rk4_graph"}),
+                        ("ipopt cvodes", refine_ipopt, {"integrator": "cvodes"}),
                         ("scp", refine_scp, {})):
         r = f(b, V[[0, j]], [3000.0], normals=u[[0, j]], polish=b, **kw)
         print(f"{name:14s} {(r.total_dv - ref45) / ref45:11.2e} {r.iterations:6d} {r.wall_time:9.2f}")

@@ -11,9 +11,10 @@ the terrain. :func:`refine_ipopt` solves that problem for all hops at once:
 * per hop the launch velocity v0_i and tau_i are variables, and the arc is
   cut into ``n_intervals`` shooting intervals (states at the interval nodes
   are variables, continuity constraints join them); every interval is
-  integrated by a fixed-step RK4 written in CasADi (or ``cvodes``), with the
-  gravity entering through ``body.gravity_function()`` (analytic tensor as its
-  Jacobian; Hessian by L-BFGS);
+  integrated by a fixed-step RK4; all intervals go through one CasADi callback
+  with batched gravity and tensor evaluations whose Jacobian is the exact
+  derivative of the discrete RK4 map (alternatives: the RK4 as a CasADi graph,
+  or ``cvodes`` with ``body.gravity_function()``); Hessian by L-BFGS;
 * intermediate nodes move in the tangent plane of their current facet; after
   each solve they are projected back onto the mesh, the facet (plane, normal)
   is handed over, and the NLP is solved again from the previous solution, until
@@ -47,7 +48,7 @@ from ..hop import HopError, solve_hop
 log = logging.getLogger(__name__)
 
 OBJECTIVES = ("sum_speed", "sum_speed_squared")
-INTEGRATORS = ("rk4", "cvodes")
+INTEGRATORS = ("rk4", "rk4_graph", "cvodes")
 
 
 @dataclass
@@ -383,6 +384,146 @@ def _rk4_function(body, n: int, n_sub: int):
     return fn, bg
 
 
+def _rk4_numeric(model, w: float, n_sub: int, X: np.ndarray, dt: np.ndarray, sens: bool):
+    """Fixed-step RK4 of n intervals at once (NumPy); with ``sens`` also the exact derivative
+    of the discrete map, (n, 6, 7) = d x_f / d (x0, dt).
+
+    X : (n, 6) [m, m/s]; dt : (n,) [s]. Rotating frame, spin w about +z.
+    """
+    n = len(X)
+    w2 = w * w
+    h = dt / n_sub
+    Wc = np.diag([w2, w2, 0.0])
+    Cc = np.array([[0.0, 2 * w, 0.0], [-2 * w, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+    def f(Y):
+        ev = model.evaluate(Y[:, :3], sens)
+        g = ev.acceleration
+        a = np.column_stack([g[:, 0] + 2 * w * Y[:, 4] + w2 * Y[:, 0], g[:, 1] - 2 * w * Y[:, 3] + w2 * Y[:, 1],
+                             g[:, 2]])
+        return np.hstack([Y[:, 3:], a]), ev.gradient
+
+    def df(T, dY):  # A(y) dY with A = [[0, I], [T + W, C]]
+        out = np.empty_like(dY)
+        out[:, :3] = dY[:, 3:]
+        out[:, 3:] = np.einsum("nij,njk->nik", T + Wc, dY[:, :3]) + np.einsum("ij,njk->nik", Cc, dY[:, 3:])
+        return out
+
+    Y = X.copy()
+    S = None
+    if sens:
+        S = np.zeros((n, 6, 7))
+        S[:, :, :6] = np.eye(6)
+        dh = np.zeros((n, 1, 7))
+        dh[:, 0, 6] = 1.0 / n_sub
+    hc = h[:, None]
+    for _ in range(n_sub):
+        k1, T1 = f(Y)
+        k2, T2 = f(Y + 0.5 * hc * k1)
+        k3, T3 = f(Y + 0.5 * hc * k2)
+        k4, T4 = f(Y + hc * k3)
+        if sens:
+            hh = h[:, None, None]
+            d1 = df(T1, S)
+            d2 = df(T2, S + 0.5 * hh * d1 + 0.5 * k1[:, :, None] * dh)
+            d3 = df(T3, S + 0.5 * hh * d2 + 0.5 * k2[:, :, None] * dh)
+            d4 = df(T4, S + hh * d3 + k3[:, :, None] * dh)
+            ksum = (k1 + 2 * k2 + 2 * k3 + k4) / 6
+            S = S + hh / 6 * (d1 + 2 * d2 + 2 * d3 + d4) + ksum[:, :, None] * dh
+        Y = Y + hc / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return Y, S
+
+
+def _rk4_callback_function(body, n: int, n_sub: int):
+    """CasADi callback (X (6, n), dt (1, n)) -> X(dt): RK4 in NumPy, exact discrete sensitivities
+    as its sparse (block-diagonal) Jacobian; one batched gravity (tensor) call per RK4 stage."""
+    import casadi as ca
+
+    model, w = body.gravity, float(body.spin_rate)
+    keep: list = []
+    rows = np.repeat(np.arange(6 * n).reshape(n, 6), 6, axis=0).reshape(-1)  # per column block: 6 rows
+    cols = np.repeat(np.arange(6 * n), 6)
+    sp_x = ca.Sparsity.triplet(6 * n, 6 * n, rows.tolist(), cols.tolist())
+    sp_t = ca.Sparsity.triplet(6 * n, n, np.arange(6 * n).tolist(), np.repeat(np.arange(n), 6).tolist())
+
+    def unpack(arg):
+        X = np.asarray(arg[0]).reshape(6, n, order="F").T.copy()
+        dt = np.asarray(arg[1]).reshape(n).copy()
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(dt))):
+            raise ValueError("non-finite state or interval length in the RK4 callback")
+        return X, dt
+
+    class Jac(ca.Callback):
+        def __init__(self, name, inames, onames, opts):
+            ca.Callback.__init__(self)
+            keep.append(self)
+            self._in, self._on = list(inames), list(onames)
+            self.construct(name, opts)
+
+        def get_n_in(self):
+            return 3
+
+        def get_n_out(self):
+            return 2
+
+        def get_name_in(self, i):
+            return self._in[i]
+
+        def get_name_out(self, i):
+            return self._on[i]
+
+        def get_sparsity_in(self, i):
+            return [ca.Sparsity.dense(6, n), ca.Sparsity.dense(1, n), ca.Sparsity(6, n)][i]
+
+        def get_sparsity_out(self, i):
+            return sp_x if i == 0 else sp_t
+
+        def eval(self, arg):
+            X, dt = unpack(arg)
+            _, S = _rk4_numeric(model, w, n_sub, X, dt, True)
+            return [ca.DM(sp_x, S[:, :, :6].transpose(0, 2, 1).reshape(-1)), ca.DM(sp_t, S[:, :, 6].reshape(-1))]
+
+    class Step(ca.Callback):
+        def __init__(self, name, opts):
+            ca.Callback.__init__(self)
+            keep.append(self)
+            self.construct(name, opts)
+
+        def get_n_in(self):
+            return 2
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ["x", "dt"][i]
+
+        def get_name_out(self, i):
+            return "xf"
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(6, n) if i == 0 else ca.Sparsity.dense(1, n)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(6, n)
+
+        def eval(self, arg):
+            X, dt = unpack(arg)
+            Y, _ = _rk4_numeric(model, w, n_sub, X, dt, False)
+            return [ca.DM(Y.T)]
+
+        def has_jacobian(self):
+            return True
+
+        def get_jacobian(self, name, inames, onames, opts):
+            opts = dict(opts)
+            opts["enable_fd"] = True
+            return Jac(name, inames, onames, opts)
+
+    cb = Step("hop_intervals_rk4cb", {})
+    return cb, keep
+
+
 def _cvodes_function(body, n: int):
     """Same signature with CVODES per interval (gravity via body.gravity_function())."""
     import casadi as ca
@@ -404,6 +545,8 @@ def _cvodes_function(body, n: int):
 
 def _interval_function(body, integrator: str, n: int, n_sub: int):
     if integrator == "rk4":
+        return _rk4_callback_function(body, n, n_sub)
+    if integrator == "rk4_graph":
         return _rk4_function(body, n, n_sub)
     return _cvodes_function(body, n)
 
@@ -449,8 +592,13 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
     polish : bool or Body
         True: re-solve every hop with :func:`solve_hop` on ``body.exact``;
         a Body: on that body's field; False: no polish (``hops`` empty).
-    integrator : {"rk4", "cvodes"}
-        Fixed-step RK4 with ``n_substeps`` steps per interval, or CVODES.
+    integrator : {"rk4", "rk4_graph", "cvodes"}
+        ``"rk4"``: fixed-step RK4 (``n_substeps`` steps per interval) of all
+        intervals in one NumPy callback whose Jacobian is the exact derivative
+        of the discrete map (batched tensor evaluations); ``"rk4_graph"``: the
+        same RK4 written as a CasADi graph around a batched gravity callback
+        (CasADi AD; same numbers, ~3x slower Jacobians); ``"cvodes"``: CVODES
+        per interval with ``body.gravity_function()`` (~20x slower).
     free_tof : bool
         Optimise the times of flight (else fixed at ``tofs``).
     tof_bounds : (2,) float [s], optional
