@@ -54,10 +54,11 @@ def main():
     x0 = np.tile(np.array([100.0, 0, 0, 0.03, 0.03, 0.0])[:, None], (1, n))
     dt = np.full((1, n), 100.0)
     rows = []
-    fns = {"rk4 NumPy callback + discrete STM (default)": _rk4_callback_function(b, n, 4)[0],
-           "rk4 CasADi graph, batched gravity callback": _rk4_function(b, n, 4)[0],
+    keep = [_rk4_callback_function(b, n, 4), _rk4_function(b, n, 4), _cvodes_function(b, n)]  # callbacks alive
+    fns = {"rk4 NumPy callback + discrete STM (default)": keep[0][0],
+           "rk4 CasADi graph, batched gravity callback": keep[1][0],
            "rk4 per-point callback": per_point_rk4(b, n, 4),
-           "cvodes per interval": _cvodes_function(b, n)[0]}
+           "cvodes per interval": keep[2][0]}
     ref = None
     for name, F in fns.items():
         X, D = ca.MX.sym("X", 6, n), ca.MX.sym("D", 1, n)
