@@ -1,0 +1,964 @@
+"""Campaigns: many hops or many propagations from one site, run in parallel on any executor.
+
+Two studies that go beyond the paper's single-hop examples:
+
+* :func:`reachability` -- from one launch site, the minimum admissible launch
+  speed (over a grid of flight times) to every facet, or to a random set of
+  surface points, within a range.
+* :func:`dispersion` -- Monte Carlo of launch-velocity errors about a solved
+  hop, propagated to impact on the exact field: landing scatter, 1- and
+  3-sigma ellipses in the local tangent plane, escape probability.
+
+Execution
+---------
+Every campaign takes any :class:`concurrent.futures.Executor` (default: a
+local :class:`~concurrent.futures.ProcessPoolExecutor` with ``os.cpu_count()``
+workers, started from a ``forkserver`` so that threads in the calling process
+are never forked). A Dask ``Client.get_executor()`` works unchanged. The work
+is cut into chunks (each task solves ``chunksize`` targets or samples) so the
+per-task overhead stays small.
+
+The body is not shipped as an object: the exact polyhedral field holds a
+``ctypes`` handle and cannot be pickled. Tasks receive a :class:`BodySpec`
+(mesh vertices and faces, density, spin period and the gravity kind with its
+options), and each worker rebuilds the body once and caches it by the spec's
+content hash (per thread, so threaded executors never share a field). The
+calling process builds its own copy the same way, so every executor
+evaluates identical fields.
+
+Determinism: no random numbers are drawn in a task that depend on the chunk.
+Sampled reachability targets come from ``numpy.random.default_rng(seed)`` in
+the calling process; dispersion sample ``i`` draws from
+``SeedSequence(seed, spawn_key=(i,))`` (the ``i``-th child of
+``SeedSequence(seed).spawn``). Results are therefore bit-for-bit identical for
+a given seed whatever the executor, worker count or chunk size.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import multiprocessing
+import os
+import pickle
+import threading
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._validate import as_points, positive
+
+log = logging.getLogger(__name__)
+
+__all__ = ["BodySpec", "DispersionResult", "ReachabilityResult", "body_spec", "dispersion", "reachability"]
+
+#: surface points (site, explicit targets) may lie this far [m] off the mesh before they are rejected
+SURFACE_TOL = 1.0
+#: targets closer than this [m] to the site are not hop targets (the launch facet itself)
+MIN_RANGE = 1.0
+#: chunks per worker when ``chunksize`` is not given (load balance vs per-task overhead)
+CHUNKS_PER_WORKER = 4
+#: default dispersion propagation time, in units of the nominal time of flight
+MAX_TIME_FACTOR = 3.0
+#: a non-impacting sample farther than this many body radii from the centre of mass counts as escaped
+ESCAPE_RADII = 10.0
+#: rebuilt bodies kept per worker thread
+_CACHE_SIZE = 4
+
+_FAST_OPTIONS = ("theta", "order", "leaf_size", "eps", "on_inside", "surface_tol", "blend")
+
+
+# ---------------------------------------------------------------------------------------------
+# shipping the body to workers
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class BodySpec:
+    """Everything a worker needs to rebuild a :class:`~hopopt.Body` (picklable, hashable by content).
+
+    Attributes
+    ----------
+    vertices : (nv, 3) float [m]
+    faces : (nf, 3) int
+    density : float [kg/m^3]
+    rotation_period : float [s]
+    name : str
+    kind : {"exact", "fast", "point_mass", "pickled"}
+        Gravity model to rebuild; ``"pickled"``: ``options["model"]`` holds
+        the pickled model (any picklable custom :class:`GravityModel`).
+    options : dict
+        Constructor options of the model.
+    token : str
+        SHA-1 of all of the above (the worker cache key).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    density: float
+    rotation_period: float
+    name: str
+    kind: str
+    options: dict
+    token: str
+
+    def build(self):
+        """A fresh Body from the spec."""
+        import trimesh
+
+        from .body import Body
+
+        mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+        b = Body(mesh, self.density, self.rotation_period, name=self.name, validate=False)
+        if self.kind == "exact":
+            return b
+        if self.kind == "point_mass":
+            from .gravity.pointmass import PointMassGravity
+            return b.with_gravity(PointMassGravity(self.options["gm"], self.options["center"]))
+        if self.kind == "fast":
+            return b.with_gravity("fast", **self.options)
+        return b.with_gravity(pickle.loads(self.options["model"]))
+
+
+def body_spec(body, kind: str | None = None) -> BodySpec:
+    """The :class:`BodySpec` of ``body`` (its own field, or ``kind`` = "exact" / "fast" / "point_mass").
+
+    Raises
+    ------
+    ValueError
+        If the body's gravity model is neither a built-in kind nor picklable.
+    """
+    V = np.ascontiguousarray(body.mesh.vertices, dtype=np.float64)
+    F = np.ascontiguousarray(body.mesh.faces, dtype=np.int64)
+    model = body.gravity if kind is None else None
+    k = kind if kind is not None else model.name
+    if k == "exact":
+        options = {}
+    elif k == "point_mass":
+        if model is None:
+            options = {"gm": float(body.gm), "center": np.asarray(body.center_of_mass, dtype=float)}
+        else:
+            options = {"gm": float(model.gm), "center": np.asarray(model.center, dtype=float)}
+    elif k == "fast":
+        options = {} if model is None else {o: getattr(model, o) for o in _FAST_OPTIONS}
+    elif kind is not None:
+        raise ValueError(f"kind={kind!r}: use 'exact', 'fast', 'point_mass' or None (the body's own field)")
+    else:
+        try:
+            options = {"model": pickle.dumps(model)}
+        except Exception as exc:
+            raise ValueError(
+                f"the body's gravity model {type(model).__name__} ({model.name!r}) cannot be pickled for the "
+                f"workers ({exc}); use body.with_gravity('exact'|'fast'|'point_mass') or make it picklable") from None
+        k = "pickled"
+    h = hashlib.sha1()
+    h.update(V.tobytes())
+    h.update(F.tobytes())
+    h.update(repr((float(body.density), float(body.rotation_period), body.name, k)).encode())
+    for key in sorted(options):
+        val = options[key]
+        h.update(key.encode())
+        if isinstance(val, np.ndarray):
+            val = val.tobytes()
+        h.update(val if isinstance(val, bytes) else repr(val).encode())
+    return BodySpec(V, F, float(body.density), float(body.rotation_period), body.name, k, options, h.hexdigest())
+
+
+_local = threading.local()
+
+
+def _get_body(spec: BodySpec):
+    """The body of ``spec``, rebuilt once per thread and cached by content hash."""
+    cache = getattr(_local, "cache", None)
+    if cache is None:
+        cache = _local.cache = {}
+    b = cache.get(spec.token)
+    if b is None:
+        b = spec.build()
+        b.gravity  # noqa: B018 - build the field (and surface queries) once
+        b.surface  # noqa: B018
+        if len(cache) >= _CACHE_SIZE:
+            cache.pop(next(iter(cache)))
+        cache[spec.token] = b
+    return b
+
+
+# ---------------------------------------------------------------------------------------------
+# executors
+# ---------------------------------------------------------------------------------------------
+
+
+def _default_executor() -> tuple[Executor, int]:
+    n = os.cpu_count() or 1
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["hopopt.campaigns", "hopopt.hop"])
+    return ProcessPoolExecutor(max_workers=n, mp_context=ctx), n
+
+
+def _n_workers(executor) -> int:
+    n = getattr(executor, "_max_workers", None)
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)  # dask.distributed ClientExecutor
+    if client is not None:
+        try:
+            return max(1, int(sum(client.nthreads().values())))
+        except Exception:  # pragma: no cover - informational only
+            pass
+    return os.cpu_count() or 1
+
+
+def _chunks(n: int, chunksize, n_workers: int) -> tuple[list[np.ndarray], int]:
+    if chunksize is None:
+        chunksize = max(1, math.ceil(n / (CHUNKS_PER_WORKER * max(1, n_workers))))
+    elif isinstance(chunksize, bool) or not isinstance(chunksize, (int, np.integer)) or chunksize < 1:
+        raise ValueError(f"chunksize must be a positive integer (items per task) or None, got {chunksize!r}")
+    chunksize = int(chunksize)
+    return [np.arange(i, min(i + chunksize, n)) for i in range(0, n, chunksize)], chunksize
+
+
+def _run(fn, chunks, args, executor, progress: bool, desc: str, on_error):
+    """Submit ``fn(idx, *args)`` per chunk; {chunk number: result}. A chunk whose task raised gets
+    ``on_error(idx, exc)`` instead (its items are then flagged, never dropped)."""
+    from tqdm.auto import tqdm
+
+    if not hasattr(executor, "submit"):
+        raise ValueError(f"executor must be a concurrent.futures.Executor (has .submit), got {type(executor).__name__}")
+    futures = {executor.submit(fn, idx, *args): j for j, idx in enumerate(chunks)}
+    out = {}
+    with tqdm(total=sum(len(c) for c in chunks), desc=desc, disable=not progress, unit="item") as bar:
+        for fut in as_completed(futures):
+            j = futures[fut]
+            try:
+                out[j] = fut.result()
+            except Exception as exc:
+                log.warning("%s: task for items %d-%d failed: %r", desc, chunks[j][0], chunks[j][-1], exc)
+                out[j] = on_error(chunks[j], exc)
+            bar.update(len(chunks[j]))
+    return out
+
+
+def _check_run_args(executor, chunksize) -> None:
+    if executor is not None and not callable(getattr(executor, "submit", None)):
+        raise ValueError(f"executor must be a concurrent.futures.Executor (with .submit) or None, "
+                         f"got {type(executor).__name__}")
+    if chunksize is not None and (isinstance(chunksize, bool) or not isinstance(chunksize, (int, np.integer))
+                                  or chunksize < 1):
+        raise ValueError(f"chunksize must be a positive integer (items per task) or None, got {chunksize!r}")
+
+
+def _with_executor(executor):
+    if executor is None:
+        ex, n = _default_executor()
+        return ex, n, True
+    return executor, _n_workers(executor), False
+
+
+# ---------------------------------------------------------------------------------------------
+# reachability
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ReachabilityResult:
+    """Minimum admissible launch speed from one site to many surface targets (body frame, SI).
+
+    Attributes
+    ----------
+    site : (3,) float [m]
+        Launch point (the given site snapped to the surface).
+    targets : (n,) -> (n, 3) float [m]
+        Target surface points.
+    facets : (n,) int
+        Facet of each target.
+    chord : (n,) float [m]
+        Straight-line distance site -> target.
+    tof_grid : (m,) float [s]
+    min_speed : (n,) float [m/s]
+        Lowest admissible launch speed |v0| over the grid; NaN exactly where
+        ``reachable`` is False.
+    best_tof : (n,) float [s]
+        Flight time achieving ``min_speed`` (NaN where unreachable).
+    best_v0 : (n, 3) float [m/s]
+        Its launch velocity (NaN rows where unreachable).
+    reachable : (n,) bool
+        An admissible hop (converged, below escape speed, both cones <= 45 deg,
+        clear of the surface) exists on the grid.
+    reasons : list of str
+        Empty where reachable, otherwise why not (per flight time).
+    speed_grid : (n, m) float [m/s]
+        |v0| of every converged hop (NaN where ``converged_grid`` is False).
+    converged_grid, admissible_grid : (n, m) bool
+    mode : {"facets", "sampled", "points"}
+        How the targets were chosen.
+    max_range : float [m]
+    seed : int or None
+        Seed of the target sample (``mode="sampled"``).
+    body_name, gravity : str
+    n_hops : int
+        solve_hop calls made.
+    n_workers, chunksize : int
+    success : bool
+        The campaign ran (every target has a speed or a reason).
+    message : str
+    wall_time : float [s]
+    """
+
+    site: np.ndarray
+    targets: np.ndarray
+    facets: np.ndarray
+    chord: np.ndarray
+    tof_grid: np.ndarray
+    min_speed: np.ndarray
+    best_tof: np.ndarray
+    best_v0: np.ndarray
+    reachable: np.ndarray
+    reasons: list
+    speed_grid: np.ndarray
+    converged_grid: np.ndarray
+    admissible_grid: np.ndarray
+    mode: str
+    max_range: float
+    seed: int | None
+    body_name: str
+    gravity: str
+    n_hops: int
+    n_workers: int
+    chunksize: int
+    success: bool
+    message: str
+    wall_time: float
+
+    _ARRAYS = ("site", "targets", "facets", "chord", "tof_grid", "min_speed", "best_tof", "best_v0", "reachable",
+               "speed_grid", "converged_grid", "admissible_grid")
+    _SCALARS = ("mode", "max_range", "seed", "body_name", "gravity", "n_hops", "n_workers", "chunksize", "success",
+                "message", "wall_time")
+
+    @property
+    def n_reachable(self) -> int:
+        return int(self.reachable.sum())
+
+    def save(self, path) -> Path:
+        """Write the result to ``path`` (``.npz``; arrays, reasons and metadata). Returns the path."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz")
+        meta = {k: getattr(self, k) for k in self._SCALARS}
+        np.savez_compressed(path, **{k: getattr(self, k) for k in self._ARRAYS},
+                            reasons=np.array(self.reasons, dtype=str), meta=np.array(json.dumps(meta)))
+        return path
+
+    @classmethod
+    def load(cls, path) -> ReachabilityResult:
+        """Read a result written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in cls._ARRAYS}
+            reasons = [str(s) for s in z["reasons"]]
+        return cls(**arrays, reasons=reasons, **meta)
+
+    def plot(self, body, *, ax=None, path=None, cmap: str = "viridis", title: str | None = None):
+        """Mesh coloured by minimum launch speed; see :func:`plot_reachability`."""
+        return plot_reachability(self, body, ax=ax, path=path, cmap=cmap, title=title)
+
+
+def plot_reachability(result: ReachabilityResult, body, *, ax=None, path=None, cmap: str = "viridis",
+                      title: str | None = None):
+    """Draw the body's mesh coloured by the minimum admissible launch speed.
+
+    Facet targets (``mode="facets"``) colour their facet; other targets are
+    drawn as coloured points over a grey mesh. Unreachable targets are red,
+    the site a black star. Uses the object-oriented Matplotlib API with an
+    Agg canvas when no ``ax`` is given (no pyplot state, no display needed).
+
+    Parameters
+    ----------
+    result : ReachabilityResult
+    body : Body
+        The body the campaign ran on (for its mesh).
+    ax : mpl_toolkits.mplot3d.Axes3D, optional
+    path : str or Path, optional
+        Save the figure there (PNG/PDF by extension).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    if ax is None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        fig = Figure(figsize=(8, 6))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(projection="3d")
+    fig = ax.figure
+    tri = np.asarray(body.mesh.triangles)
+    ok = result.reachable
+    speeds = result.min_speed[ok]
+    lo, hi = (float(speeds.min()), float(speeds.max())) if ok.any() else (0.0, 1.0)
+    norm = Normalize(lo, hi if hi > lo else lo + 1e-12)
+    cm = colormaps[cmap]
+    colors = np.tile([0.75, 0.75, 0.75, 0.35], (len(tri), 1))
+    if result.mode == "facets":
+        colors[result.facets[ok]] = cm(norm(speeds))
+        colors[result.facets[~ok]] = [0.85, 0.1, 0.1, 1.0]
+    ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolors="none"))
+    if result.mode != "facets":
+        t = result.targets
+        ax.scatter(*t[ok].T, c=speeds, cmap=cm, norm=norm, s=12, depthshade=False)
+        ax.scatter(*t[~ok].T, c="red", marker="x", s=12, depthshade=False)
+    ax.scatter(*result.site, c="k", marker="*", s=120, depthshade=False)
+    lim = np.abs(body.mesh.vertices).max()
+    ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(-lim, lim), xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
+    ax.set_box_aspect((1, 1, 1))
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cm), ax=ax, shrink=0.6, label="min launch speed [m/s]")
+    ax.set_title(title or f"{result.body_name}: {result.n_reachable}/{len(result.reachable)} reachable "
+                 f"within {result.max_range:g} m")
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def _tof_grid(tof_grid) -> np.ndarray:
+    try:
+        g = np.asarray(tof_grid, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"tof_grid must be a sequence of flight times [s], got {tof_grid!r}") from None
+    if g.size == 0:
+        raise ValueError("tof_grid is empty: pass at least one flight time [s], e.g. np.linspace(600, 3600, 6)")
+    if not np.all(np.isfinite(g)) or np.any(g <= 0):
+        raise ValueError(f"tof_grid must hold finite flight times > 0 [s], got {g.tolist()}")
+    return g
+
+
+def _surface_point(body, p, name: str, tol: float) -> tuple[np.ndarray, int]:
+    (p,), _ = as_points(p, name)
+    h = float(body.signed_height(p))
+    if abs(h) > tol:
+        side = "inside" if h < 0 else "above"
+        raise ValueError(f"{name}={p.round(3).tolist()} is {abs(h):.3g} m {side} the surface (more than "
+                         f"{tol:g} m): pass a surface point, e.g. body.closest_point({name})[0]")
+    q, _, f = body.closest_point(p)
+    return q, int(f)
+
+
+def _sample_targets(body, site, n: int, max_range: float, min_range: float, seed):
+    """``n`` area-uniform surface points with min_range < |p - site| <= max_range."""
+    mesh = body.mesh
+    tri = np.asarray(mesh.triangles)
+    # facets that can hold an in-range point: nearest point of the facet within max_range
+    from .geometry import closest_on_triangles
+    near = closest_on_triangles(np.repeat(site[None], len(tri), 0), tri[:, 0], tri[:, 1], tri[:, 2])
+    cand = np.nonzero(np.linalg.norm(near - site, axis=1) <= max_range)[0]
+    area = np.asarray(mesh.area_faces)[cand]
+    rng = np.random.default_rng(seed)
+    pts, fac = [], []
+    have = 0
+    for _ in range(1000):
+        k = max(2 * (n - have), 16)
+        f = cand[rng.choice(len(cand), size=k, p=area / area.sum())]
+        u, v = rng.random(k), rng.random(k)
+        flip = u + v > 1
+        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+        t = tri[f]
+        p = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+        d = np.linalg.norm(p - site, axis=1)
+        keep = (d <= max_range) & (d > min_range)
+        pts.append(p[keep])
+        fac.append(f[keep])
+        have += int(keep.sum())
+        if have >= n:
+            break
+    else:  # pragma: no cover - only for a range holding (almost) no area
+        raise ValueError(f"could not sample {n} surface points within max_range={max_range:g} m of the site")
+    return np.concatenate(pts)[:n], np.concatenate(fac)[:n]
+
+
+def _reach_task(idx, spec, site, targets, tof_grid, hop_options):
+    """Solve every (target, tof) hop of one chunk; per target the speeds, flags and reasons."""
+    from .hop import solve_hop
+
+    body = _get_body(spec)
+    m = len(tof_grid)
+    out = []
+    for i in idx:
+        speed = np.full(m, np.nan)
+        v0 = np.full((m, 3), np.nan)
+        conv = np.zeros(m, bool)
+        adm = np.zeros(m, bool)
+        why = []
+        for j, tof in enumerate(tof_grid):
+            try:
+                h = solve_hop(body, site, targets[i], float(tof), on_failure="return", **hop_options)
+            except Exception as exc:  # a failing hop is recorded, never dropped
+                why.append(f"tof {tof:g} s: {type(exc).__name__}: {exc}")
+                continue
+            conv[j] = h.success
+            adm[j] = h.admissible
+            if h.success:
+                speed[j] = h.delta_v
+                v0[j] = h.v0
+            if not h.admissible:
+                why.append(f"tof {tof:g} s: " + "; ".join(h.violations))
+        out.append((int(i), speed, v0, conv, adm, why))
+    return out
+
+
+def reachability(body, site, *, max_range: float, tof_grid, targets=None, executor: Executor | None = None,
+                 seed=None, chunksize: int | None = None, progress: bool = False, min_range: float = MIN_RANGE,
+                 surface_tol: float = SURFACE_TOL, hop_options: dict | None = None) -> ReachabilityResult:
+    """Minimum admissible launch speed from ``site`` to surface targets within ``max_range``.
+
+    For every target and every flight time of ``tof_grid`` a hop is solved
+    (:func:`hopopt.solve_hop` on the body's own field, ``on_failure="return"``);
+    the target's result is the lowest |v0| among the admissible hops
+    (converged, below escape speed, launch and landing cones <= 45 deg, arc
+    clear of the surface). A target without any admissible hop is flagged
+    unreachable with the reason for each flight time.
+
+    Parameters
+    ----------
+    body : Body
+        Any field ("exact", "fast", "point_mass" or a picklable model).
+    site : (3,) float [m]
+        Launch point within ``surface_tol`` of the surface (snapped onto it).
+    max_range : float [m]
+        Largest straight-line (chord) distance from the site, > 0.
+    tof_grid : (m,) float [s]
+        Flight times tried per target, each > 0.
+    targets : None, "facets", int or (k, 3) float [m]
+        ``None`` / ``"facets"``: the centroid of every facet within range;
+        an int ``n``: ``n`` area-uniform random surface points in range
+        (``seed``); an array: these points (snapped to the surface; those
+        beyond ``max_range`` are flagged unreachable, not dropped).
+    executor : concurrent.futures.Executor, optional
+        Default: a local process pool with ``os.cpu_count()`` workers (shut
+        down on return). A Dask ``Client.get_executor()`` works too.
+    seed : int or None
+        Seed of the random targets.
+    chunksize : int, optional
+        Targets per task; default ``ceil(n / (4 workers))``.
+    progress : bool
+        tqdm progress bar.
+    min_range : float [m]
+        Facets/samples closer to the site than this are not targets.
+    surface_tol : float [m]
+    hop_options : dict, optional
+        Extra keyword arguments of :func:`hopopt.solve_hop` (e.g. ``tol``).
+
+    Returns
+    -------
+    ReachabilityResult
+
+    Raises
+    ------
+    ValueError
+        Site off the surface, ``max_range <= 0``, empty or non-positive
+        ``tof_grid``, bad ``targets`` or ``chunksize``, unpicklable field.
+    """
+    t0 = time.perf_counter()
+    _check_run_args(executor, chunksize)
+    max_range = positive(max_range, "max_range", "m")
+    grid = _tof_grid(tof_grid)
+    surface_tol = positive(surface_tol, "surface_tol", "m")
+    try:
+        min_range = float(min_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"min_range must be a number >= 0 [m], got {min_range!r}") from None
+    if not (0 <= min_range < max_range):
+        raise ValueError(f"min_range must be in [0, max_range={max_range:g}) [m], got {min_range!r}")
+    hop_options = dict(hop_options or {})
+    for k in ("on_failure", "polish_with"):
+        if k in hop_options:
+            raise ValueError(f"hop_options[{k!r}] cannot be set for a campaign (failures are always returned)")
+    spec = body_spec(body)
+    local = _get_body(spec)
+    site, _ = _surface_point(local, site, "site", surface_tol)
+
+    if targets is None or (isinstance(targets, str) and targets == "facets"):
+        mode = "facets"
+        cent = np.asarray(local.mesh.triangles_center)
+        d = np.linalg.norm(cent - site, axis=1)
+        facets = np.nonzero((d <= max_range) & (d > min_range))[0]
+        pts, _, _ = local.closest_point(cent[facets]) if len(facets) else (np.empty((0, 3)), None, None)
+    elif isinstance(targets, str):
+        raise ValueError(f"targets={targets!r}: use None or 'facets', an int (sample size) or an (n, 3) array")
+    elif isinstance(targets, (int, np.integer)) and not isinstance(targets, bool):
+        if targets < 1:
+            raise ValueError(f"targets={targets!r}: a sample size must be >= 1")
+        mode = "sampled"
+        pts, facets = _sample_targets(local, site, int(targets), max_range, min_range, seed)
+    else:
+        mode = "points"
+        try:
+            raw, _ = as_points(targets, "targets")
+        except ValueError as exc:
+            raise ValueError(f"{exc} (or use targets=None/'facets' or an int sample size)") from None
+        h = np.atleast_1d(local.signed_height(raw))
+        bad = np.nonzero(np.abs(h) > surface_tol)[0]
+        if len(bad):
+            raise ValueError(f"targets rows {bad[:5].tolist()} lie {np.abs(h[bad[:5]]).round(3).tolist()} m off the "
+                             f"surface (more than surface_tol={surface_tol:g} m): pass surface points")
+        pts, _, facets = local.closest_point(raw)
+        pts, facets = np.atleast_2d(pts), np.atleast_1d(facets)
+    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    facets = np.asarray(facets, dtype=np.int64).reshape(-1)
+    n, m = len(pts), len(grid)
+    chord = np.linalg.norm(pts - site, axis=1)
+    in_range = (chord <= max_range) & (chord > min_range)
+
+    speed_grid = np.full((n, m), np.nan)
+    v0_grid = np.full((n, m, 3), np.nan)
+    conv = np.zeros((n, m), bool)
+    adm = np.zeros((n, m), bool)
+    reasons = [""] * n
+    for i in np.nonzero(~in_range)[0]:
+        reasons[i] = (f"chord {chord[i]:.4g} m is beyond max_range {max_range:g} m" if chord[i] > max_range else
+                      f"chord {chord[i]:.4g} m is within min_range {min_range:g} m of the site")
+    work = np.nonzero(in_range)[0]
+    ex, n_workers, own = _with_executor(executor) if len(work) else (None, 0, False)
+    chunksize_used = 0
+    try:
+        if len(work):
+            chunks, chunksize_used = _chunks(len(work), chunksize, n_workers)
+            chunks = [work[c] for c in chunks]
+
+            def on_error(idx, exc):
+                return [(int(i), np.full(m, np.nan), np.full((m, 3), np.nan), np.zeros(m, bool), np.zeros(m, bool),
+                         [f"task failed: {type(exc).__name__}: {exc}"]) for i in idx]
+            res = _run(_reach_task, chunks, (spec, site, pts, grid, hop_options), ex, progress, "reachability",
+                       on_error)
+            for rows in res.values():
+                for i, sp, v0, cv, ad, why in rows:
+                    speed_grid[i], v0_grid[i], conv[i], adm[i] = sp, v0, cv, ad
+                    if not ad.any():
+                        reasons[i] = f"no admissible hop over {m} flight time(s): " + " | ".join(why)
+    finally:
+        if own:
+            ex.shutdown(wait=True)
+    reachable = adm.any(axis=1)
+    masked = np.where(adm, speed_grid, np.inf)
+    jbest = np.argmin(masked, axis=1)
+    rows = np.arange(n)
+    min_speed = np.where(reachable, masked[rows, jbest], np.nan)
+    best_tof = np.where(reachable, grid[jbest], np.nan)
+    best_v0 = np.where(reachable[:, None], v0_grid[rows, jbest], np.nan)
+    msg = (f"{int(reachable.sum())}/{n} targets reachable ({mode}, {m} flight times, {len(work) * m} hops, "
+           f"{n_workers} workers)")
+    log.info("reachability: %s", msg)
+    return ReachabilityResult(
+        site=site, targets=pts, facets=facets, chord=chord, tof_grid=grid, min_speed=min_speed, best_tof=best_tof,
+        best_v0=best_v0, reachable=reachable, reasons=reasons, speed_grid=speed_grid, converged_grid=conv,
+        admissible_grid=adm, mode=mode, max_range=max_range, seed=None if seed is None else int(seed),
+        body_name=local.name, gravity=spec.kind if spec.kind != "pickled" else local.gravity.name,
+        n_hops=int(len(work) * m), n_workers=int(n_workers), chunksize=int(chunksize_used), success=True,
+        message=msg, wall_time=time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------------
+# dispersion
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class DispersionResult:
+    """Monte Carlo landing scatter of a hop under launch-velocity errors (body frame, SI).
+
+    Attributes
+    ----------
+    landing_points : (n, 3) float [m]
+        Impact points; NaN rows exactly where ``landed`` is False.
+    impact_times : (n,) float [s]
+        NaN where not landed.
+    launch_velocities : (n, 3) float [m/s]
+        The perturbed launch velocities.
+    landed, escaped, failed : (n,) bool
+        Mutually exclusive; every sample is one of them.
+    reasons : list of str
+        Empty for landed samples, otherwise why it did not land.
+    nominal_point : (3,) float [m]
+        The hop's target (origin of the tangent plane).
+    nominal_impact : (3,) float [m] or NaN
+        Impact of the unperturbed launch on the exact field.
+    normal : (3,) float
+        Local outward normal at the nominal point.
+    tangent_basis : (2, 3) float
+        Downrange (the hop's direction projected on the plane) and crossrange
+        unit vectors of the local tangent plane.
+    offsets : (n, 2) float [m]
+        Landing points in the tangent plane relative to the nominal point
+        (NaN where not landed).
+    mean_offset : (2,) float [m]
+    covariance : (2, 2) float [m^2]
+        Sample covariance of ``offsets`` over landed samples.
+    semi_axes_1sigma, semi_axes_3sigma : (2,) float [m]
+        Major and minor semi-axes, sqrt of the covariance eigenvalues (times 3).
+        (A 2-D Gaussian lies inside its 1-sigma ellipse with probability 39.3 %,
+        inside the 3-sigma one with 98.9 %.)
+    orientation : float [rad]
+        Angle of the major axis from downrange towards crossrange.
+    escape_probability : float
+        Fraction of samples that escaped (never impacted within ``max_time``
+        and had non-negative inertial energy or left ``escape_radius``).
+    speed_sigma, angle_sigma : float
+        Relative speed error and direction error [rad] standard deviations.
+    n_samples : int
+    seed : int
+        Entropy of the root SeedSequence (reproduces the run).
+    max_time : float [s]
+    escape_radius : float [m]
+    n_workers, chunksize : int
+    success : bool
+        At least two samples landed (the covariance exists).
+    message : str
+    wall_time : float [s]
+    """
+
+    landing_points: np.ndarray
+    impact_times: np.ndarray
+    launch_velocities: np.ndarray
+    landed: np.ndarray
+    escaped: np.ndarray
+    failed: np.ndarray
+    reasons: list
+    nominal_point: np.ndarray
+    nominal_impact: np.ndarray
+    normal: np.ndarray
+    tangent_basis: np.ndarray
+    offsets: np.ndarray
+    mean_offset: np.ndarray
+    covariance: np.ndarray
+    semi_axes_1sigma: np.ndarray
+    semi_axes_3sigma: np.ndarray
+    orientation: float
+    escape_probability: float
+    speed_sigma: float
+    angle_sigma: float
+    n_samples: int
+    seed: int
+    max_time: float
+    escape_radius: float
+    n_workers: int
+    chunksize: int
+    success: bool
+    message: str
+    wall_time: float
+    extra: dict = field(default_factory=dict)
+
+    def ellipse_points(self, k: float = 1.0, n: int = 100) -> np.ndarray:
+        """(n, 3) [m] points of the k-sigma ellipse about the mean landing point, in the tangent plane."""
+        lam, vec = np.linalg.eigh(self.covariance)
+        t = np.linspace(0, 2 * np.pi, n)
+        xy = self.mean_offset + k * (np.sqrt(np.maximum(lam, 0)) * np.stack([np.cos(t), np.sin(t)], 1)) @ vec.T
+        return self.nominal_point + xy @ self.tangent_basis
+
+
+def _sample_velocity(v0: np.ndarray, i: int, entropy: int, speed_sigma: float, angle_sigma: float) -> np.ndarray:
+    """Launch velocity of sample ``i``: |v| (1 + N(0, speed_sigma)), turned by |N(0, angle_sigma)| about a
+    uniformly random axis perpendicular to v0."""
+    rng = np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(int(i),)))
+    z_speed, z_angle, psi = rng.standard_normal(), rng.standard_normal(), rng.uniform(0, 2 * np.pi)
+    s = float(np.linalg.norm(v0))
+    u = v0 / s
+    a = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(u, a)
+    axis = np.cos(psi) * a + np.sin(psi) * b
+    ang = abs(z_angle) * angle_sigma
+    direction = np.cos(ang) * u + np.sin(ang) * np.cross(axis, u)  # axis is perpendicular to u
+    return s * (1.0 + speed_sigma * z_speed) * direction
+
+
+def _disp_task(idx, spec, r0, velocities, max_time, escape_radius, prop_options):
+    from .dynamics import propagate
+
+    body = _get_body(spec)
+    w = body.omega
+    com = body.center_of_mass
+    out = []
+    for i in idx:
+        v = velocities[i]
+        try:
+            tr = propagate(body, r0, v, max_time, stop_at_impact=True, **prop_options)
+            if not tr.success:
+                out.append((int(i), 2, None, np.nan, f"integrator failed: {tr.message}"))
+            elif tr.impact_point is not None:
+                out.append((int(i), 0, np.asarray(tr.impact_point, float), float(tr.impact_time), ""))
+            else:
+                r, vr = tr.final_state[:3], tr.final_state[3:]
+                vi = vr + np.cross(w, r)
+                energy = 0.5 * float(vi @ vi) - float(body.potential(r))
+                dist = float(np.linalg.norm(r - com))
+                if energy >= 0 or dist > escape_radius:
+                    out.append((int(i), 1, None, np.nan, f"escaped: no impact in {max_time:g} s, inertial energy "
+                                f"{energy:.3g} m^2/s^2, {dist:.4g} m from the centre of mass"))
+                else:
+                    out.append((int(i), 2, None, np.nan, f"no impact within max_time={max_time:g} s and still bound "
+                                f"(energy {energy:.3g} m^2/s^2, {dist:.4g} m from the centre): increase max_time"))
+        except Exception as exc:  # recorded, never dropped
+            out.append((int(i), 2, None, np.nan, f"{type(exc).__name__}: {exc}"))
+    return out
+
+
+def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: int, seed,
+               executor: Executor | None = None, max_time: float | None = None, progress: bool = False,
+               chunksize: int | None = None, escape_radius: float | None = None,
+               propagate_options: dict | None = None) -> DispersionResult:
+    """Monte Carlo landing dispersion of ``hop`` under launch-velocity errors, on the exact field.
+
+    Sample ``i`` launches from ``hop.r0`` with ``|v| = |v0| (1 + e_s)``,
+    ``e_s ~ N(0, speed_sigma)``, its direction turned from ``v0`` by
+    ``|N(0, angle_sigma)|`` about an axis perpendicular to ``v0`` at a
+    uniformly random azimuth, and is propagated on the exact polyhedral field
+    (:func:`hopopt.dynamics.propagate`, ``stop_at_impact=True``) up to
+    ``max_time``. Each sample ends landed (impact found), escaped (no impact,
+    and inertial energy >= 0 or farther than ``escape_radius``) or failed
+    (no impact yet still bound, integrator failure, exception), with its reason.
+
+    Parameters
+    ----------
+    body : Body
+        Its mesh, density and spin define the exact field used.
+    hop : HopResult
+        The nominal hop (``r0``, ``v0``, ``rf``, ``tof``).
+    speed_sigma : float
+        Standard deviation of the relative speed error (>= 0, e.g. 0.02 = 2 %).
+    angle_sigma : float [rad]
+        Standard deviation of the pointing error (>= 0).
+    n_samples : int
+        >= 1.
+    seed : int or None
+        Root seed (None: fresh entropy, recorded in the result).
+    executor : concurrent.futures.Executor, optional
+        Default: a local process pool with ``os.cpu_count()`` workers.
+    max_time : float [s], optional
+        Propagation limit, default ``3 * hop.tof``.
+    progress : bool
+    chunksize : int, optional
+        Samples per task.
+    escape_radius : float [m], optional
+        Default ``10 * body.radius``.
+    propagate_options : dict, optional
+        Extra keyword arguments of ``propagate`` (e.g. ``rtol``).
+
+    Returns
+    -------
+    DispersionResult
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite sigmas, ``n_samples < 1``, ``max_time <= 0``,
+        a hop without a launch velocity.
+    """
+    t0 = time.perf_counter()
+    _check_run_args(executor, chunksize)
+    sig = {}
+    for name, val in (("speed_sigma", speed_sigma), ("angle_sigma", angle_sigma)):
+        try:
+            x = float(val)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a number >= 0, got {val!r}") from None
+        if not (np.isfinite(x) and x >= 0):
+            raise ValueError(f"{name} must be finite and >= 0 ({'relative' if name[0] == 's' else 'rad'}), "
+                             f"got {val!r}")
+        sig[name] = x
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples must be an integer >= 1, got {n_samples!r}")
+    n = int(n_samples)
+    for attr in ("r0", "v0", "rf", "tof"):
+        if not hasattr(hop, attr):
+            raise ValueError(f"hop must be a HopResult (with r0, v0, rf, tof), got {type(hop).__name__}")
+    (r0,), _ = as_points(hop.r0, "hop.r0")
+    (v0,), _ = as_points(hop.v0, "hop.v0")
+    (rf,), _ = as_points(hop.rf, "hop.rf")
+    if not np.linalg.norm(v0) > 0:
+        raise ValueError("hop.v0 is zero: a dispersion needs a launch velocity")
+    max_time = MAX_TIME_FACTOR * float(hop.tof) if max_time is None else positive(max_time, "max_time", "s")
+    prop_options = dict(propagate_options or {})
+    for k in ("stop_at_impact", "stm", "t_eval"):
+        if k in prop_options:
+            raise ValueError(f"propagate_options[{k!r}] is fixed by the campaign")
+    root = np.random.SeedSequence(seed)
+    entropy = int(root.entropy)
+
+    spec = body_spec(body, "exact")
+    local = _get_body(spec)
+    escape_radius = ESCAPE_RADII * local.radius if escape_radius is None else positive(escape_radius,
+                                                                                         "escape_radius", "m")
+    vel = np.stack([_sample_velocity(v0, i, entropy, sig["speed_sigma"], sig["angle_sigma"]) for i in range(n)])
+
+    landing = np.full((n, 3), np.nan)
+    times = np.full(n, np.nan)
+    status = np.full(n, 2, dtype=np.int8)
+    reasons = ["not run"] * n
+    ex, n_workers, own = _with_executor(executor)
+    try:
+        chunks, cs = _chunks(n, chunksize, n_workers)
+
+        def on_error(idx, exc):
+            return [(int(i), 2, None, np.nan, f"task failed: {type(exc).__name__}: {exc}") for i in idx]
+        res = _run(_disp_task, chunks, (spec, r0, vel, max_time, escape_radius, prop_options), ex, progress,
+                   "dispersion", on_error)
+        nominal = _disp_task([0], spec, r0, v0[None], max_time, escape_radius, prop_options)[0]
+    finally:
+        if own:
+            ex.shutdown(wait=True)
+    for rows in res.values():
+        for i, st, p, t, why in rows:
+            status[i], reasons[i], times[i] = st, why, t
+            if p is not None:
+                landing[i] = p
+    landed, escaped, failed = status == 0, status == 1, status == 2
+
+    from .geometry import local_normals
+    nrm = local_normals(local.surface, rf[None], local.normal_radius)[0]
+    nrm = nrm / np.linalg.norm(nrm)
+    down = (rf - r0) - ((rf - r0) @ nrm) * nrm
+    if np.linalg.norm(down) < 1e-9:
+        down = np.cross(nrm, [1.0, 0.0, 0.0] if abs(nrm[0]) < 0.9 else [0.0, 1.0, 0.0])
+    down /= np.linalg.norm(down)
+    cross = np.cross(nrm, down)
+    basis = np.stack([down, cross])
+    offsets = (landing - rf) @ basis.T
+    k = int(landed.sum())
+    if k >= 2:
+        xy = offsets[landed]
+        mean = xy.mean(axis=0)
+        cov = np.cov(xy.T)
+        lam, vec = np.linalg.eigh(cov)
+        lam = np.maximum(lam[::-1], 0.0)
+        major = vec[:, -1]
+        semi = np.sqrt(lam)
+        orient = float(np.arctan2(major[1], major[0]))
+        orient = (orient + np.pi / 2) % np.pi - np.pi / 2  # an axis, not a direction
+        ok, msg = True, ""
+    else:
+        mean = offsets[landed].mean(axis=0) if k else np.full(2, np.nan)
+        cov, semi, orient = np.full((2, 2), np.nan), np.full(2, np.nan), float("nan")
+        ok, msg = False, f"only {k} sample(s) landed: no covariance or ellipse; "
+    p_esc = float(escaped.mean())
+    msg += (f"{k} landed, {int(escaped.sum())} escaped, {int(failed.sum())} failed of {n} "
+            f"(speed_sigma {sig['speed_sigma']:g}, angle_sigma {sig['angle_sigma']:g} rad, {n_workers} workers)")
+    log.info("dispersion: %s", msg)
+    nom_pt = nominal[2] if nominal[1] == 0 else np.full(3, np.nan)
+    return DispersionResult(
+        landing_points=landing, impact_times=times, launch_velocities=vel, landed=landed, escaped=escaped,
+        failed=failed, reasons=reasons, nominal_point=rf, nominal_impact=nom_pt, normal=nrm, tangent_basis=basis,
+        offsets=offsets, mean_offset=mean, covariance=cov, semi_axes_1sigma=semi, semi_axes_3sigma=3 * semi,
+        orientation=orient, escape_probability=p_esc, speed_sigma=sig["speed_sigma"],
+        angle_sigma=sig["angle_sigma"], n_samples=n, seed=entropy, max_time=float(max_time),
+        escape_radius=float(escape_radius), n_workers=int(n_workers), chunksize=int(cs), success=ok,
+        message=msg, wall_time=time.perf_counter() - t0,
+        extra={"nominal_reason": nominal[4]})
