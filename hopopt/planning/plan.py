@@ -44,6 +44,8 @@ log = logging.getLogger(__name__)
 METHODS = ("rrt", "ea", "ea+refine", "ea+scp")
 #: points closer than this to the mesh are projected onto it silently [m]
 SNAP_SILENT = 0.05
+#: cone slack [deg] given to the refinement (its integrator differs from the final solver's)
+REFINE_CONE_SLACK_DEG = 0.25
 #: transfer-time factors tried when a hop fails on the planning mesh
 REPAIR_TOF_FACTORS = (1.15, 1.3, 0.9)
 
@@ -348,8 +350,9 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
     refined_dv = None
     if refine_fn is not None:
         t0 = time.perf_counter()
-        opts = dict(v0=s_v0, waypoint_mask=np.asarray(fixed), max_hop=hop_s,
-                    max_cone_deg=45.0 - float(cone_margin_deg), polish=False)
+        # a hair inside the bounds: the optimiser lands on them, the final re-solve must not cross them
+        opts = dict(v0=s_v0, waypoint_mask=np.asarray(fixed), max_hop=hop_s * (1 - 1e-5),
+                    max_cone_deg=45.0 - max(float(cone_margin_deg), REFINE_CONE_SLACK_DEG), polish=False)
         opts.update(refine_options or {})
         rr = refine_fn(search, s_nodes, s_tofs, **opts)
         timings["refine"] = time.perf_counter() - t0
