@@ -210,6 +210,22 @@ def test_lidar_drops_misses_and_validates():
         lidar.scan(body, [0.0, 0.0, 120.0], 2 * np.eye(3))
 
 
+@pytest.mark.parametrize("method", ["point_to_plane", "gicp"])
+def test_lidar_scans_with_1cm_range_noise_register_to_2cm(itokawa_4k, method):
+    """Two 1 cm range-noise scans 2 m apart, prior off by 0.5 m / 1 deg: plane objectives within 2 cm."""
+    lidar = Lidar(range_noise=0.01, seed=4)
+    pos0, R0 = _scan_pose(itokawa_4k, seed=7, altitude=20.0)
+    step = R0 @ np.array([2.0, 0.0, 0.3])
+    R1 = R0 @ so3_exp([0.0, 0.0, np.deg2rad(3.0)])
+    A, B = lidar.scan(itokawa_4k, pos0, R0), lidar.scan(itokawa_4k, pos0 + step, R1)
+    R_true, t_true = R0.T @ R1, R0.T @ step
+    init = to_transform(so3_exp(np.deg2rad(1.0) * np.array([0.6, 0.0, 0.8])) @ R_true, t_true + [0.3, -0.4, 0.0])
+    res = icp(B, A, method=method, init=init, voxel_size=0.5, max_correspondence_distance=1.5)
+    assert res.converged, res.message
+    assert np.linalg.norm(res.t - t_true) < 0.02
+    assert np.rad2deg(rotation_angle(res.R @ R_true.T)) < 0.05
+
+
 def test_default_method_converges_from_10m_10deg_without_prior(itokawa_4k):
     """Overlapping scans 10 m and 10 deg apart, no initial guess: the default objective still converges."""
     lidar = Lidar.from_deg(resolution_deg=(1.0, 1.0), seed=0)
@@ -317,3 +333,26 @@ def test_figure3_scenario_error_below_1m(itokawa_1k, itokawa_4k, figure3_hop):
     assert res.max_error < 1.0
     assert res.max_error < 0.3
     assert res.max_error < 0.2 * plan_dev.max()  # far better than flying the plan blind
+
+
+def test_launch_error_magnitudes():
+    rng = np.random.default_rng(0)
+    v0 = np.array([0.03, 0.02, 0.07])
+    for _ in range(10):
+        v = LaunchError(0.02, 2.0).apply(v0, rng)
+        assert np.linalg.norm(v) / np.linalg.norm(v0) == pytest.approx(1.02) or \
+            np.linalg.norm(v) / np.linalg.norm(v0) == pytest.approx(0.98)
+        ang = np.arccos(v @ v0 / np.linalg.norm(v) / np.linalg.norm(v0))
+        assert np.rad2deg(ang) == pytest.approx(2.0, abs=1e-9)
+    assert np.array_equal(LaunchError(0.0, 0.0).apply(v0, rng), v0)
+
+
+def test_prepared_target_reuse_gives_the_same_result():
+    R, t = so3_exp([0.02, -0.01, 0.05]), np.array([0.2, -0.1, 0.05])
+    src = _apply_inverse(TERRAIN, R, t)
+    tgt = PreparedCloud(TERRAIN, voxel_size=0.4)
+    a = icp(src, tgt, voxel_size=0.4)
+    b = icp(src, TERRAIN, voxel_size=0.4)
+    assert a.converged and b.converged
+    assert np.allclose(a.transform, b.transform, atol=1e-12)
+    assert np.linalg.norm(a.t - t) < 0.02
