@@ -518,6 +518,31 @@ def test_numpy_backend_equals_c_backend(itokawa_1k):
     assert _relmax(one.acceleration, a.acceleration[:1]) <= 1e-13
 
 
+@pytest.mark.data
+def test_every_vertex_and_edge_midpoint_is_finite(itokawa_1k):
+    """Singular points of the formulas (r on a vertex: |r_i| = 0; on an edge: log argument 0) stay finite."""
+    body = itokawa_1k
+    model = body.gravity
+    V, E = model.data.vertices, model.data.edges
+    pts = np.concatenate([V, 0.5 * (V[E[:, 0]] + V[E[:, 1]])])
+    lap = FOUR_PI * _config.G * body.density
+    py = PolyhedralGravity(V, model.data.faces, body.density, backend="numpy")
+    for m, sel in ((model, slice(None)), (py, slice(None, None, 25))):
+        ev = m.evaluate(pts[sel], tensor=True)
+        for a in (ev.potential, ev.acceleration, ev.gradient, ev.laplacian):
+            assert np.all(np.isfinite(a))
+        # -4 pi G rho times the fraction of a small sphere inside the body: in [0, 1]. A rounded
+        # edge midpoint sits a hair off the adjacent facet planes; within PLANE_TOL they count 0
+        # (mean of the one-sided limits), else they would count +-pi and the fraction leave [0, 1].
+        frac = ev.laplacian / -lap
+        assert np.all((frac >= -1e-12) & (frac <= 1 + 1e-12)), (frac.min(), frac.max())
+    # and equal to the limit from just inside (g is continuous)
+    n = body.mesh.vertex_normals
+    inside = model.evaluate(V - 1e-7 * n, False)
+    on = model.evaluate(V, False)
+    assert _relmax(on.acceleration, inside.acceleration) <= 1e-6
+
+
 @pytest.mark.parametrize("bad", [[np.nan, 0.0, 0.0], [0.0, np.inf, 1.0]])
 def test_non_finite_point_raises_value_error(cube, bad):
     with pytest.raises(ValueError, match="non-finite"):

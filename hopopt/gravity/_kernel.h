@@ -74,12 +74,14 @@ static void FN(sums)(const REAL *restrict buf,
                       + d1 * (p2[0] * p3[0] + p2[1] * p3[1] + p2[2] * p3[2])
                       + d2 * (p3[0] * p1[0] + p3[1] * p1[1] + p3[2] * p1[2])
                       + d3 * (p1[0] * p2[0] + p1[1] * p2[1] + p1[2] * p2[2]);
-        /* In the facet's plane the solid angle jumps by 4 pi across the facet:
-         * there we take the mean of the two one-sided limits, zero. */
-        REAL w = 0;
-        if (num != 0) w = (REAL)2 * ATAN2(num, dd);
         const REAL nx = (REAL)F_n[3 * f], ny = (REAL)F_n[3 * f + 1], nz = (REAL)F_n[3 * f + 2];
         const REAL h = nx * p1[0] + ny * p1[1] + nz * p1[2];
+        /* In the facet's plane (to rounding, PLANE_TOL of the distances) the
+         * solid angle jumps by 4 pi across the facet and by 2 pi across its
+         * edges: take the mean of the one-sided limits, zero. A point a hair
+         * off the plane (e.g. a rounded edge midpoint) would count +-pi. */
+        REAL w = 0;
+        if (num != 0 && FABS(h) > (REAL)PLANE_TOL * (d1 + d2 + d3)) w = (REAL)2 * ATAN2(num, dd);
         const REAL hw = h * w;
         uf += h * hw;
         gfx += nx * hw; gfy += ny * hw; gfz += nz * hw;

@@ -10,6 +10,11 @@
 #include <omp.h>
 #endif
 
+/* |h| below this times (|r_1| + |r_2| + |r_3|) counts as in the facet's plane
+ * (rounding of h is ~1e-16 of the same; the solid angle a facet subtends
+ * from such a point, when it is not on the facet, is below ~1e-13 sr). */
+#define PLANE_TOL 1e-13
+
 #if defined(__GNUC__)
 #pragma GCC diagnostic ignored "-Wunused-function" /* sums_d: the scalar reference loop */
 #endif
@@ -19,24 +24,28 @@
 #define SQRT sqrt
 #define LOG1P log1p
 #define ATAN2 atan2
+#define FABS fabs
 #include "_kernel.h"
 #undef REAL
 #undef FN
 #undef SQRT
 #undef LOG1P
 #undef ATAN2
+#undef FABS
 
 #define REAL long double
 #define FN(name) name##_ld
 #define SQRT sqrtl
 #define LOG1P log1pl
 #define ATAN2 atan2l
+#define FABS fabsl
 #include "_kernel.h"
 #undef REAL
 #undef FN
 #undef SQRT
 #undef LOG1P
 #undef ATAN2
+#undef FABS
 
 #define NOUT 11
 
@@ -157,15 +166,17 @@ static void sums_vec(const double *restrict buf,
                  + d1 * (x2 * x3 + y2 * y3 + z2 * z3)
                  + d2 * (x3 * x1 + y3 * y1 + z3 * z1)
                  + d3 * (x1 * x2 + y1 * y2 + z1 * z2);
-            Q[j] = N[3 * j] * x1 + N[3 * j + 1] * y1 + N[3 * j + 2] * z1;
+            const double h = N[3 * j] * x1 + N[3 * j + 1] * y1 + N[3 * j + 2] * z1;
+            Q[j] = h;
+            X[j] = (A[j] != 0.0 && fabs(h) > PLANE_TOL * (d1 + d2 + d3)) ? 2.0 : 0.0;
         }
         const int nv = (nb + VW - 1) / VW * VW;
         for (int j = nb; j < nv; ++j) { A[j] = 0.0; B[j] = 1.0; }
         for (int j = 0; j < nv; j += VW) v_atan2(A + j, B + j, C + j);
 #pragma omp simd reduction(+:uf, gfx, gfy, gfz, wsum)
         for (int j = 0; j < nb; ++j) {
-            /* in the facet's plane: the mean of the two one-sided limits, zero */
-            const double w = A[j] != 0.0 ? 2.0 * C[j] : 0.0;
+            /* in the facet's plane: the mean of the one-sided limits, zero (see _kernel.h) */
+            const double w = X[j] * C[j];
             const double h = Q[j], hw = h * w;
             uf += h * hw;
             gfx += N[3 * j] * hw; gfy += N[3 * j + 1] * hw; gfz += N[3 * j + 2] * hw;

@@ -42,6 +42,11 @@ log = logging.getLogger(__name__)
 
 _SYM = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
+#: A field point within this times (|r_1| + |r_2| + |r_3|) of a facet's plane
+#: counts as in it: the facet's solid angle is then the mean of its one-sided
+#: limits, 0 (same constant as PLANE_TOL in _polyhedral.c).
+_PLANE_TOL = 1e-13
+
 #: With ``threads`` unset, a call uses all cores only when (points x facets)
 #: reaches this (~0.15 s of serial work): on a busy machine each OpenMP
 #: fork/join can wait milliseconds for a descheduled thread (measured 0.9 ms
@@ -194,8 +199,9 @@ def _numpy_kernel(points: np.ndarray, P: PolyhedronData, grho: float, tensor: bo
         num = np.einsum("ij,ij->i", p1, np.cross(p2, p3))
         dd = (d1 * d2 * d3 + d1 * np.einsum("ij,ij->i", p2, p3)
               + d2 * np.einsum("ij,ij->i", p3, p1) + d3 * np.einsum("ij,ij->i", p1, p2))
-        w = np.where(num != 0, 2 * np.arctan2(num, dd), 0.0)
         h = np.einsum("ij,ij->i", n, p1)
+        in_plane = (num == 0) | (np.abs(h) <= _PLANE_TOL * (d1 + d2 + d3))
+        w = np.where(in_plane, 0.0, 2 * np.arctan2(num, dd))
         uf = np.sum(h * h * w)
         gf = (n * (h * w)[:, None]).sum(0)
         out[k, 0] = 0.5 * grho * (ue - uf)

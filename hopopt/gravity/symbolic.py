@@ -40,7 +40,7 @@ import numpy as np
 
 from .. import _config
 from .model import GravityModel
-from .polyhedral import _SYM, PolyhedralGravity
+from .polyhedral import _PLANE_TOL, _SYM, PolyhedralGravity
 
 log = logging.getLogger(__name__)
 
@@ -222,9 +222,9 @@ def _kernels(tensor: bool) -> tuple[ca.Function, ca.Function, ca.Function]:
     d1, d2, d3 = q1[3], q2[3], q3[3]
     num = ca.dot(p1, ca.cross(p2, p3))
     dd = d1 * d2 * d3 + d1 * ca.dot(p2, p3) + d2 * ca.dot(p3, p1) + d3 * ca.dot(p1, p2)
-    # In the facet's plane: mean of the two one-sided limits, zero.
-    w = ca.if_else(num != 0, 2 * ca.atan2(num, dd), 0)
     h = ca.dot(n, p1)
+    # In the facet's plane (to rounding): mean of the one-sided limits, zero.
+    w = ca.if_else(ca.logic_and(num != 0, ca.fabs(h) > _PLANE_TOL * (d1 + d2 + d3)), 2 * ca.atan2(num, dd), 0)
     fouts = [h * h * w, n * (h * w), w]
     fnames = ["u", "g", "w"]
     if tensor:
