@@ -193,6 +193,15 @@ def _frame(ax, points: np.ndarray, elev=28.0, azim=-60.0, axes=True):
         ax.set_axis_off()
 
 
+def _auto_view(points: np.ndarray, center: np.ndarray) -> tuple[float, float]:
+    """(elev, azim) [deg] looking at the mean of ``points`` from outside the body."""
+    d = np.asarray(points, float).reshape(-1, 3).mean(0) - center
+    n = np.linalg.norm(d)
+    if n == 0:
+        return 28.0, -60.0
+    return float(np.clip(np.degrees(np.arcsin(d[2] / n)), -60.0, 75.0)), float(np.degrees(np.arctan2(d[1], d[0])))
+
+
 def _arc_points(hop, n: int = 120) -> np.ndarray:
     """(k, 3) [m] points along a hop: dense output when available, else the stored steps."""
     try:
@@ -394,7 +403,8 @@ def plot_plan(body, plan, ax=None, *, color_by: str | None = None, max_faces: in
 
 
 def plot_swarm(body, result, iterations=None, *, max_faces: int = DISPLAY_FACES, ncols: int = 3,
-               backend: str = "matplotlib", elev: float = 35.0, azim: float = -60.0, hops: bool = True):
+               backend: str = "matplotlib", elev: float | None = None, azim: float | None = None,
+               hops: bool = True):
     """Rover positions and communication links of a :class:`hopopt.swarm.SwarmResult` (paper, Figure 8).
 
     Parameters
@@ -406,6 +416,8 @@ def plot_swarm(body, result, iterations=None, *, max_faces: int = DISPLAY_FACES,
         The plotly backend draws the last one listed, with the rovers' tracks.
     ncols : int
         Panels per row (matplotlib).
+    elev, azim : float [deg], optional
+        Matplotlib view; default: looking at the rovers' mean position of the last panel.
     hops : bool
         Draw the flown ballistic arcs of each shown iteration (when the result has hops).
 
@@ -447,8 +459,12 @@ def plot_swarm(body, result, iterations=None, *, max_faces: int = DISPLAY_FACES,
     nc = min(ncols, n)
     nr = -(-n // nc)
     fig = Figure(figsize=(4.2 * nc, 3.8 * nr), layout="constrained")
+    e0, a0 = _auto_view(result.positions[iterations[-1]], dm.vertices.mean(0))
+    elev = e0 if elev is None else elev
+    azim = a0 if azim is None else azim
     for k, it in enumerate(iterations):
         ax = fig.add_subplot(nr, nc, k + 1, projection="3d")
+        ax.computed_zorder = False  # rovers and links above the mesh (viewed from their side)
         _draw_mesh(ax, dm, colorbar=False)
         p = result.positions[it]
         seg = _link_segments(p, result.links[it])
@@ -487,6 +503,9 @@ def plot_convergence(plan, ax=None):
     mean = np.asarray(getattr(plan, "history_mean", []), float)
     if mean.size == best.size:
         ax.plot(g, mean * 100, "s--", label="population mean")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")
     ax.set_ylabel("total launch speed [cm/s]")
     ax.grid(alpha=0.3)
