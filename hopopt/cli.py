@@ -234,7 +234,8 @@ UnitsOpt = typer.Option("m", "--units", help="Length unit of a shape-model file:
 JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON on stdout.")
 PlotOpt = typer.Option(None, "--plot", help="Write a figure: .png/.pdf/.svg (matplotlib) or .html (plotly).")
 SaveOpt = typer.Option(None, "--save", help="Write the result as JSON (+ NPZ beside it); see hopopt.io.results.")
-GravityOpt = typer.Option("exact", "--gravity", help="Gravity field: exact, fast or point_mass.")
+GravityOpt = typer.Option("exact", "--gravity",
+                          help="Gravity field: exact, fast (hop: polished on exact) or point_mass.")
 
 
 def _version(value: bool):
@@ -334,7 +335,8 @@ def hop(body: str = BodyArg,
             raise CLIError("--from and --to are the same surface point")
         from .hop import solve_hop
 
-        h = solve_hop(b, p0, pf, t, tol=tol, on_failure="return")
+        polish = b.exact if gravity == "fast" else None  # a fast-field hop is polished on the exact field
+        h = solve_hop(b, p0, pf, t, tol=tol, on_failure="return", polish_with=polish)
         from .plot import plot_hops
         files = _save_outputs(h, save, plot, lambda be: plot_hops(b, [h], backend=be))
         if json_out:
