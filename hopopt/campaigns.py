@@ -831,7 +831,10 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
     body : Body
         Its mesh, density and spin define the exact field used.
     hop : HopResult
-        The nominal hop (``r0``, ``v0``, ``rf``, ``tof``).
+        The nominal hop (``r0``, ``v0``, ``rf``, ``tof``). Solve it on the
+        exact field (or with ``polish_with=body.exact``): a hop from the fast
+        field lands off ``rf`` on the exact one by its model error, which then
+        shows up as an offset of the whole scatter (``mean_offset``).
     speed_sigma : float
         Standard deviation of the relative speed error (>= 0, e.g. 0.02 = 2 %).
     angle_sigma : float [rad]

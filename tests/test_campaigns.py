@@ -68,9 +68,10 @@ def test_reachability_matches_two_body_closed_form(sphere_pm, pool, phi_deg):
     Both were checked against a dense Lambert tof scan (rel. 3e-7 and 1.5e-4 at 0.15 s spacing) and
     against the Lambert speed at the optimal tofs below (1e-15). The grid holds the unconstrained
     optimum t*, and t_b (1 + 3 %), t_b (1 + 6 %) with t_b the tof of the 45 deg launch: the reported
-    minimum must be the 3 % point, whose excess over v_c is the grid tolerance (measured 0.2-0.4 %,
-    asserted <= 1 %). Its Lambert cone angle is >= 0.9 deg inside the cone, more than the 0.4 deg by
-    which the mesh's smoothed normals tilt from radial, so the admissibility is unambiguous.
+    minimum must be the 3 % point, whose excess over v_c is the grid tolerance (measured
+    0.46 / 0.63 / 0.68 %, asserted <= 1 %). Its Lambert cone angle is >= 1.0 deg inside the cone
+    (asserted 0.9), more than the 0.4 deg by which the mesh's smoothed normals tilt from radial, so
+    the admissibility is unambiguous.
     """
     b = sphere_pm
     V = b.mesh.vertices
@@ -161,8 +162,9 @@ def test_dispersion_mean_converges_to_nominal(sphere_exact, exact_hop, pool):
     The statistical term is a 4-sigma bound on the sample mean of n independent landings. The bias:
     a flat-ground ballistic range R(v, theta) = v^2 sin(2 theta) / g has d2R/de^2 = 2 R (relative
     speed error e) and d2R/dtheta^2 = -4 R, so E[dR] <= R (s_v^2 + 2 s_a^2); twice that (curvature of
-    the body, spin) is allowed: 2 * chord * (s_v^2 + 2 s_a^2) = 2 * 43 m * 3e-4 = 2.6 cm, against
-    4 sigma_L / sqrt(n) ~ 0.2-0.3 m. A wrong perturbation model (e.g. a biased speed or a pointing
+    the body, spin) is allowed: 2 * chord * (s_v^2 + 2 s_a^2) = 2 * 46 m * 3e-4 = 2.8 cm, against
+    4 sigma_L / sqrt(n) = 0.5 / 0.3 m (down/crossrange; measured mean offset 0.003 / 0.018 m).
+    A wrong perturbation model (e.g. a biased speed or a pointing
     error not centred on v0) moves the mean by ~sigma_L and fails.
     """
     s_v, s_a, n = 0.01, 0.01, 48
@@ -177,7 +179,7 @@ def test_dispersion_mean_converges_to_nominal(sphere_exact, exact_hop, pool):
     lam = np.linalg.eigvalsh(np.cov(xy.T))
     np.testing.assert_allclose(np.sort(d.semi_axes_1sigma), np.sqrt(lam), rtol=1e-12)
     np.testing.assert_allclose(d.semi_axes_3sigma, 3 * d.semi_axes_1sigma)
-    assert d.semi_axes_1sigma[0] > 0.1  # 1 % of the speed moves a 43 m hop by ~1 m
+    assert d.semi_axes_1sigma[0] > 0.1  # 1 % of the speed moves a 46 m hop by ~1 m (measured 0.89 m)
     assert abs(d.orientation) < np.deg2rad(30)
     pts = d.ellipse_points(1.0, 16)
     assert np.abs((pts - d.nominal_point) @ d.normal).max() < 1e-9
