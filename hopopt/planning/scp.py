@@ -88,7 +88,8 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
         node moves <= trust * node_step / 0.3 (default node_step: a quarter of the
         median chord).
     penalty : float [(m/s)/m], optional
-        Weight lambda of the arrival buffers; default 10 v_c / R.
+        Initial weight lambda of the arrival buffers; default 10 v_c / R. Raised
+        4x (up to 1e4x) whenever the subproblem's arrival multipliers reach it.
     rtol : float
         Propagation tolerance.
     solver : str
@@ -112,6 +113,8 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
     Vs = float(np.sqrt(body.gm / body.radius))
     lam = (10.0 * Vs / Ls) if penalty is None else float(penalty)
     lam_v = 10.0  # per m/s of cone or escape excess (the cost is O(1) per m/s)
+    lam_max = 1e4 * lam
+    n_penalty = 0
     tan_c = np.tan(np.deg2rad(max_cone_deg))
     if tof_bounds is None:
         tlo, thi = path.tofs / 20.0, path.tofs * 20.0
@@ -178,14 +181,14 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
         def dr(j, dab=dab, B=B):
             return dab[fidx[j]] @ B[j] if j in fidx else np.zeros(3)
 
-        cons, cost_terms = [], []
+        cons, cost_terms, arr_cons = [], [], []
         for i in range(H):
             xf, Phi, af = lin[i]
             v = V0[i] + dv[i]
             dr0, dr1 = dr(i), dr(i + 1)
             rf = xf[:3] + Phi[:3, :3] @ dr0 + Phi[:3, 3:] @ dv[i] + xf[3:] * dt[i]
             vf = xf[3:] + Phi[3:, :3] @ dr0 + Phi[3:, 3:] @ dv[i] + af * dt[i]
-            cons.append(rf - (P[i + 1] + dr1) == s[i])
+            arr_cons.append(rf - (P[i + 1] + dr1) == s[i])
             for k, (vec, n) in enumerate(((v, Nn[i]), (-vf, Nn[i + 1]))):
                 vn = vec @ n
                 cons.append(cp.norm(vec - vn * n) <= tan_c * vn + el[i, k])
@@ -207,7 +210,7 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
         else:
             cons.append(dab == 0)
         prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(cost_terms)) + lam * cp.sum(cp.abs(s))
-                                      + lam_v * cp.sum(el) + lam * cp.sum(el_len)), cons)
+                                      + lam_v * cp.sum(el) + lam * cp.sum(el_len)), cons + arr_cons)
         ts = time.perf_counter()
         try:
             prob.solve(solver=solver)
@@ -219,6 +222,14 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
             status = f"subproblem {prob.status}"
             break
         predicted = float(prob.value)
+        # exact-penalty check: arrival multipliers at the bound lambda mean the buffers are cheaper than
+        # feasibility; raise lambda (and re-evaluate the merit of the current point) and solve again
+        ymax = max(float(np.abs(c.dual_value).max()) for c in arr_cons)
+        if ymax > 0.98 * lam and lam < lam_max and float(np.abs(s.value).max()) > 0.1 * miss_tol:
+            lam *= 4.0
+            phi = merit(V0, lin, P, Nn)
+            n_penalty += 1
+            continue
         V_new = V0 + dv.value
         tau_new = tau + dt.value
         P_new = P.copy()
@@ -278,7 +289,8 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
                 viol.append(Violation("max_hop", i, c - max_hop, "m",
                                       f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m"))
     stats = {"status": status, "objective": cost_of(V0), "accepted": accepted, "rejected": rejected, "trust": trust,
-             "max_miss": max_miss, "history": history, "solver_time": solver_time, "seed_dv": path.seed_dv,
+             "max_miss": max_miss, "history": history,
+             "penalty": lam, "penalty_increases": n_penalty, "solver_time": solver_time, "seed_dv": path.seed_dv,
              "nlp_dv": float(np.linalg.norm(V0, axis=1).sum())}
     msg = f"SCP: {status} after {accepted + rejected} iterations ({accepted} accepted)"
     return _finish(t0, P, tau, V0, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
