@@ -173,3 +173,26 @@ def test_resave_without_arrays_removes_stale_npz(tmp_path):
     assert files == [tmp_path / "e.json"] and not (tmp_path / "e.npz").exists()
     back = load_result(tmp_path / "e.json")
     assert isinstance(back, LaunchError) and back.direction_deg == 1.0 / 3.0
+
+
+def test_track_result_round_trip(tmp_path):
+    from hopopt.localization.track import TrackResult
+
+    rng = np.random.default_rng(5)
+    n = 7
+    tr = TrackResult(
+        times=np.linspace(0, 60, n), true_positions=rng.normal(size=(n, 3)), planned_positions=rng.normal(size=(n, 3)),
+        estimated_positions=rng.normal(size=(n, 3)), errors=rng.random(n), axis_errors=rng.normal(size=(n, 3)),
+        attitude_errors=rng.random(n), estimated_rotations=np.tile(np.eye(3), (n, 1, 1)),
+        pair_converged=np.array([True] * (n - 2) + [False]), pair_iterations=rng.integers(1, 30, n - 1),
+        pair_rmse=rng.random(n - 1), pair_fitness=rng.random(n - 1), pair_wall_time=rng.random(n - 1),
+        pair_translation_errors=rng.random(n - 1), pair_covariances=rng.normal(size=(n - 1, 6, 6)),
+        n_points=rng.integers(100, 1000, n), keyframes=rng.random(n) < 0.5, v0_planned=rng.normal(size=3),
+        v0_true=rng.normal(size=3), method="gicp", success=False, message="one registration failed",
+        wall_time=1.5, options={"lidar": object()})
+    save_result(tr, tmp_path / "track.json")  # options (repr=False) holds an object: not stored by default
+    back = load_result(tmp_path / "track.json")
+    assert_same(tr, back)
+    assert back.options == {} and back.max_error == tr.max_error
+    with pytest.raises(TypeError, match="TrackResult.options"):
+        save_result(tr, tmp_path / "track_all.json", internals=True)
