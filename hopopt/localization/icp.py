@@ -21,10 +21,20 @@ Three objectives are offered:
 
 Every objective uses a correspondence gate that starts at
 ``max_correspondence_distance`` and shrinks geometrically to ``final_gate``
-(about one voxel), a robust kernel (Cauchy by default) whose scale follows the
-gate, and iteratively reweighted least squares. GICP is the default: on the
-simulated LiDAR scans of ``benchmarks/icp.py`` it was the most accurate per pair
-and drifted least over a hop (see that script and ``track.py``).
+(about one voxel; it tightens once an iteration moves the cloud by less than a
+quarter of it), a robust kernel (Cauchy by default) whose scale follows the gate,
+and iteratively reweighted least squares. Normals come from PCA over ~3 voxels
+(9 in sparse regions) and are rejected where the neighbourhood is a line, as a
+single LiDAR scan ring is: a plane fitted to one ring has an arbitrary normal and
+biased both plane objectives (by decimetres) before this check.
+
+GICP is the default (measured, ``benchmarks/icp.py``, Itokawa full model, 0.5 m
+voxels, 1 m / 1 deg prior error, median of 10 pairs): translation error
+point-to-point 36 cm, point-to-plane 0.35 cm, GICP 0.32 cm (max over pairs 124 /
+1.2 / 0.7 cm); over the Figure 3 hop with keyframes GICP also drifted least
+(3 cm vs 16 cm for point-to-plane on the 4k model at 0.1 Hz). Point-to-point is
+biased because the LiDAR's sampling pattern moves with the sensor, as the paper's
+method is; it is kept for reference.
 
 Only NumPy and SciPy are used (``scipy.spatial.cKDTree``, ``workers=-1``).
 """
@@ -457,8 +467,8 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
     >>> rng = np.random.default_rng(0)
     >>> xy = rng.uniform(-5, 5, (2000, 2))
     >>> tgt = np.c_[xy, np.sin(xy[:, 0]) * np.cos(xy[:, 1])]
-    >>> R = np.array([[0.9986, -0.0523, 0.0], [0.0523, 0.9986, 0.0], [0.0, 0.0, 1.0]])
-    >>> R, _ = np.linalg.qr(R)
+    >>> from hopopt.localization import so3_exp
+    >>> R = so3_exp([0.0, 0.0, 0.05])        # 2.9 deg about z
     >>> src = (tgt - [0.1, 0.05, 0.0]) @ R   # so that tgt = src @ R.T + t
     >>> res = icp(src, tgt, method="point_to_point", kernel="none", tolerance=1e-12)
     >>> bool(res.converged), bool(np.allclose(res.R, R, atol=1e-8))
