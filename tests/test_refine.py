@@ -176,6 +176,18 @@ def test_waypoint_stays_fixed(sphere):
     assert not np.array_equal(res.nodes[2], nodes[2])
 
 
+def test_fixed_tof(sphere):
+    """Fixed nodes and tof leave no freedom: the result is the seed's Lambert hop (steeper than 45 deg)."""
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    free = v_cone45(sphere.gm, phi)
+    for f in (refine_ipopt, refine_scp):
+        res = f(sphere, nodes, [3000.0], free_tof=False, normals=radial, polish=sphere)
+        assert res.success, res.message
+        assert res.tofs[0] == 3000.0 and res.hops[0].tof == 3000.0
+        assert res.total_dv > free * (1 + 1e-3)
+        assert res.total_dv == pytest.approx(res.stats["seed_dv"], rel=1e-6)
+
+
 def test_infeasible_fixed_nodes_named(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
     res = refine_ipopt(sphere, nodes, [2000.0], max_hop=30.0, polish=sphere, normals=radial)

@@ -272,9 +272,9 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
                 break
     max_miss = float(np.linalg.norm(_misses(lin, P), axis=1).max())
     e_v, e_l = excess(V0, lin, P, Nn)
-    if status == "max_iter" and max_miss < miss_tol:
-        status = "max_iter (feasible)"
-    ok = status.startswith("converged") or status == "max_iter (feasible)"
+    if status in ("max_iter", "trust region collapsed") and max_miss < miss_tol:
+        status += " (feasible)"
+    ok = status.startswith("converged") or status.endswith("(feasible)")
     viol = list(pre)
     if e_v > 1e-6 * Vs:
         viol.append(Violation("cone_or_escape", None, e_v, "m/s",
