@@ -300,7 +300,8 @@ class ReachabilityResult:
         How the targets were chosen.
     max_range : float [m]
     seed : int or None
-        Seed of the target sample (``mode="sampled"``).
+        Seed of the target sample (``mode="sampled"``; the fresh entropy drawn
+        when none was given, so the sample can be reproduced).
     body_name, gravity : str
     n_hops : int
         solve_hop calls made.
@@ -453,6 +454,13 @@ def _surface_point(body, p, name: str, tol: float) -> tuple[np.ndarray, int]:
     return q, int(f)
 
 
+def _seed_int(seed) -> int | None:
+    try:
+        return None if seed is None else int(seed)
+    except (TypeError, ValueError):
+        return None
+
+
 def _sample_targets(body, site, n: int, max_range: float, min_range: float, seed):
     """``n`` area-uniform surface points with min_range < |p - site| <= max_range."""
     mesh = body.mesh
@@ -598,6 +606,8 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
         if targets < 1:
             raise ValueError(f"targets={targets!r}: a sample size must be >= 1")
         mode = "sampled"
+        if seed is None:  # fresh entropy, recorded in the result for exact reproduction
+            seed = int(np.random.SeedSequence().entropy)
         pts, facets = _sample_targets(local, site, int(targets), max_range, min_range, seed)
     else:
         mode = "points"
@@ -660,7 +670,7 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
     return ReachabilityResult(
         site=site, targets=pts, facets=facets, chord=chord, tof_grid=grid, min_speed=min_speed, best_tof=best_tof,
         best_v0=best_v0, reachable=reachable, reasons=reasons, speed_grid=speed_grid, converged_grid=conv,
-        admissible_grid=adm, mode=mode, max_range=max_range, seed=None if seed is None else int(seed),
+        admissible_grid=adm, mode=mode, max_range=max_range, seed=_seed_int(seed),
         body_name=local.name, gravity=spec.kind if spec.kind != "pickled" else local.gravity.name,
         n_hops=int(len(work) * m), n_workers=int(n_workers), chunksize=int(chunksize_used), success=True,
         message=msg, wall_time=time.perf_counter() - t0)

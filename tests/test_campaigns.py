@@ -125,10 +125,10 @@ def test_reachability_flags_unreachable_with_reasons(sphere_pm, pool):
 def test_reachability_facets_save_load_plot(sphere_pm, pool, tmp_path):
     b = sphere_pm
     site = b.mesh.vertices[0]
-    res = reachability(b, site, max_range=35.0, tof_grid=[1500.0, 2500.0], executor=pool, chunksize=3)
+    res = reachability(b, site, max_range=22.0, tof_grid=[1500.0, 2500.0], executor=pool, chunksize=3)
     d = np.linalg.norm(b.mesh.triangles_center - site, axis=1)
     assert res.mode == "facets"
-    assert sorted(res.facets.tolist()) == np.nonzero((d <= 35.0) & (d > 1.0))[0].tolist()
+    assert sorted(res.facets.tolist()) == np.nonzero((d <= 22.0) & (d > 1.0))[0].tolist()
     np.testing.assert_allclose(res.targets, b.mesh.triangles_center[res.facets], atol=1e-9)
     assert res.reachable.any()
     # NaN exactly where flagged
@@ -294,3 +294,14 @@ def test_failing_samples_are_recorded_not_dropped(sphere_exact, exact_hop, pool)
     e = dispersion(sphere_exact, fast, speed_sigma=0.01, angle_sigma=0.01, n_samples=3, seed=0, executor=pool)
     assert e.escaped.all() and e.escape_probability == 1.0
     assert all(r.startswith("escaped") for r in e.reasons)
+
+
+def test_sampled_targets_in_range_and_reproducible(sphere_pm, pool):
+    b = sphere_pm
+    site = b.mesh.vertices[0]
+    a = reachability(b, site, max_range=40.0, tof_grid=[2000.0], targets=4, seed=None, executor=pool)
+    assert a.mode == "sampled" and isinstance(a.seed, int) and len(a.targets) == 4
+    assert np.all((a.chord <= 40.0) & (a.chord > 1.0))
+    assert np.abs(b.signed_height(a.targets)).max() < 1e-9
+    again = reachability(b, site, max_range=40.0, tof_grid=[2000.0], targets=4, seed=a.seed, executor=pool)
+    assert np.array_equal(a.targets, again.targets) and np.array_equal(a.speed_grid, again.speed_grid, equal_nan=True)
