@@ -235,3 +235,16 @@ def test_figure7_waypoints_in_order_goal_snapped(itokawa_4k, itokawa_1k):
     assert idx[0] < idx[1] < plan.n_hops
     assert np.array_equal(plan.nodes[-1], itokawa_4k.closest_point(FIG7_GOAL)[0])
     assert abs(itokawa_4k.signed_height(plan.nodes[-1])) < 1e-6
+
+
+def test_refinement_methods_do_not_increase_delta_v(ball, ends):
+    """ea+scp / ea+refine: the refined path (on the search field) is no worse than the EA's best, and verified."""
+    pytest.importorskip("cvxpy")
+    plan = hopopt.plan_path(ball, *ends, max_hop=40.0, method="ea+scp", seed=4, population=3, generations=1,
+                            refine_options={"max_iter": 6})
+    assert plan.success, plan.message
+    assert "refine" in plan.stage_results
+    assert plan.refined_dv is not None, plan.stage_results["refine"].message
+    assert plan.refined_dv <= plan.search_dv + 1e-9
+    assert plan.total_dv <= plan.search_dv * (1 + 1e-3)
+    assert plan.timings["refine"] > 0

@@ -46,6 +46,9 @@ METHODS = ("rrt", "ea", "ea+refine", "ea+scp")
 SNAP_SILENT = 0.05
 #: cone slack [deg] given to the refinement (its integrator differs from the final solver's)
 REFINE_CONE_SLACK_DEG = 0.25
+#: a refinement that did not report success is still used when it lowers the Delta-v and no constraint is
+#: violated by more than this (in the violation's unit: m/s, deg or m)
+REFINE_ACCEPT_VIOLATION = 1e-3
 #: transfer-time factors tried when a hop fails on the planning mesh
 REPAIR_TOF_FACTORS = (1.15, 1.3, 0.9)
 
@@ -357,7 +360,9 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
         rr = refine_fn(search, s_nodes, s_tofs, **opts)
         timings["refine"] = time.perf_counter() - t0
         stage["refine"] = rr
-        if rr.success or (np.isfinite(rr.total_dv) and rr.total_dv < search_dv and not rr.violations):
+        worst = max((abs(float(v.amount)) for v in rr.violations), default=0.0)
+        # the final stage re-solves and re-checks every hop, so round-off violations of the optimiser are harmless
+        if rr.success or (np.isfinite(rr.total_dv) and rr.total_dv < search_dv and worst <= REFINE_ACCEPT_VIOLATION):
             s_nodes, s_tofs = np.asarray(rr.nodes, float), np.asarray(rr.tofs, float)
             s_v0 = np.asarray(rr.v0s, float)
             refined_dv = float(rr.total_dv)
