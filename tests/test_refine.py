@@ -126,13 +126,26 @@ def test_scp_single_hop_cone_active(sphere):
     assert res.stats["max_miss"] < 1e-4
 
 
-def test_scp_single_hop_free_cone_approaches(sphere):
-    """Inside the cone the SCP subproblem is linear in tof: slower (linear) convergence, still close."""
+def test_scp_single_hop_free_cone(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
-    res = refine_scp(sphere, nodes, [3000.0], max_cone_deg=60.0, normals=radial, polish=sphere, max_iter=40)
-    ref = v_min(sphere.gm, phi)
-    assert ref <= res.total_dv < res.stats["seed_dv"]
-    assert res.total_dv == pytest.approx(ref, rel=1.5e-2)
+    res = refine_scp(sphere, nodes, [3000.0], max_cone_deg=60.0, normals=radial, polish=sphere)
+    assert res.success, res.message
+    assert res.total_dv == pytest.approx(v_min(sphere.gm, phi), rel=1e-6)
+
+
+def test_scp_two_hop_free_node_lens_tip(sphere):
+    nodes, radial, phi = vertex_pair(sphere, 60.0)
+    theta_d = 0.6 * phi
+    ref = v_min(sphere.gm, theta_d) + v_min(sphere.gm, phi - theta_d)
+    u0, u1 = radial
+    ax = np.cross(u0, u1)
+    ax /= np.linalg.norm(ax)
+    mid = sphere.closest_point((u0 * np.cos(phi / 2) + np.cross(ax, u0) * np.sin(phi / 2)) * R + 5 * ax)[0]
+    res = refine_scp(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0], max_cone_deg=60.0,
+                     max_hop=2 * R * np.sin(theta_d / 2), polish=sphere)
+    assert res.success, res.message
+    assert res.total_dv == pytest.approx(ref, rel=1e-4)
+    assert abs(res.nodes[1] @ ax) < 0.2
 
 
 def _perturbed_path(body, n_hops, seed):

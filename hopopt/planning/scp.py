@@ -18,12 +18,21 @@ The convex subproblem (second-order cone programme)
          |r_{i+1} - r_i| <= max_hop                    (chord, exact in the planes)
          |dv|_inf, |dtau|, |dab|_inf <= trust region
 
-is solved by Clarabel; the step is accepted when the exact merit
-sum |v0| + lambda sum |miss|_1 falls by at least 10 % of the predicted
-decrease, and the trust region grows or shrinks with that ratio. Free nodes
-are projected back onto the mesh after every accepted step. The loop ends when
-the arrival misses are below ``miss_tol`` and the cost stalls; the hops are
-then polished with :func:`hopopt.hop.solve_hop` like :func:`refine_ipopt`.
+is solved by Clarabel (cone, escape and chord constraints are elastic, with
+penalties, so a subproblem from an infeasible seed stays feasible). The trial
+point is then made (nearly) feasible by up to ``restore_steps`` Newton
+corrections of v0 with the STM (tof and nodes fixed, as in solve_hop): the
+linear model lacks the tof curvature 1/2 a_f dtau^2, and without this
+restoration the buffer penalty, not the cost, decided every step (40+ slow
+iterations instead of ~10). The step is accepted when the exact merit
+sum |v0| + lambda sum |miss|_1 + penalties falls by at least 10 % of the
+predicted decrease; the trust region grows or shrinks with that ratio, a tof
+(or node) step that reverses the previous one halves that variable's own
+interval, and lambda is raised 4x when the arrival multipliers reach it (exact
+penalty). Free nodes are projected back onto the mesh after every step. The
+loop ends when the convex model predicts no further decrease at a feasible
+point (misses below ``miss_tol``); the hops are then polished with
+:func:`hopopt.hop.solve_hop` like :func:`refine_ipopt`.
 Clearance is not a constraint here (checked on the polished hops).
 """
 
@@ -66,7 +75,7 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
                normals=None, surface_tol: float = 1e-3, max_iter: int = 60, miss_tol: float = 1e-4,
                cost_rtol: float = 1e-8, trust0: float = 0.3, penalty: float | None = None,
                node_step: float | None = None, polish_tol: float = 1e-3, rtol: float = 1e-10,
-               solver: str = "CLARABEL", angle_tol_deg: float = 0.1) -> RefineResult:
+               solver: str = "CLARABEL", angle_tol_deg: float = 0.1, restore_steps: int = 2) -> RefineResult:
     """Optimise a seed multi-hop path by successive convexification.
 
     Parameters
@@ -94,6 +103,9 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
         Propagation tolerance.
     solver : str
         cvxpy conic solver.
+    restore_steps : int
+        Newton corrections of v0 (STM, tof and nodes fixed) after each step, so
+        the trial point is (nearly) feasible before the merit is compared.
 
     Returns
     -------
@@ -166,6 +178,10 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
     lin = _linearise(body, P, V0, tau, rtol)
     phi = merit(V0, lin, P, Nn)
     trust = float(trust0)
+    # per-variable factors (Rprop-like): a step that reverses the previous one halves that
+    # hop's tof (or that node's) trust interval; the linear model in tof has no curvature
+    f_tau, f_node = np.ones(H), np.ones(max(len(free), 1))
+    prev_dt, prev_dab = np.zeros(H), np.zeros((max(len(free), 1), 2))
     accepted = rejected = 0
     history = [phi]
     status, solver_time = "max_iter", 0.0
@@ -201,12 +217,13 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
                 cons.append(cp.norm(P[i + 1] + dr1 - P[i] - dr0) <= max_hop + el_len[i])
             cons.append(cp.norm(dv[i], "inf") <= trust * v_scale[i])
             if free_tof:
-                cons += [cp.abs(dt[i]) <= trust * tau[i], tau[i] + dt[i] >= tlo[i], tau[i] + dt[i] <= thi[i]]
+                cons += [cp.abs(dt[i]) <= trust * f_tau[i] * tau[i], tau[i] + dt[i] >= tlo[i],
+                         tau[i] + dt[i] <= thi[i]]
             else:
                 cons.append(dt[i] == 0)
             cost_terms.append(cp.norm(v) if objective == "sum_speed" else cp.sum_squares(v))
         if len(free):
-            cons.append(cp.norm(dab, "inf") <= trust * step / 0.3)
+            cons.append(cp.abs(dab) <= np.repeat(trust * f_node[:, None] * step / 0.3, 2, axis=1))
         else:
             cons.append(dab == 0)
         prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(cost_terms)) + lam * cp.sum(cp.abs(s))
@@ -243,20 +260,40 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
                 N_new[free] = local_normals(body.surface, q, body.normal_radius)
         try:
             lin_new = _linearise(body, P_new, V_new, tau_new, rtol)
+            # restoration: Newton on v0 (tof and nodes fixed) to hit the nodes, as solve_hop does;
+            # the linear model has no tof curvature (1/2 a_f dtau^2), so the raw step misses
+            for _ in range(restore_steps):
+                miss = _misses(lin_new, P_new)
+                if np.abs(miss).max() < 0.1 * miss_tol:
+                    break
+                V_try = V_new - np.stack([np.linalg.solve(lin_new[i][1][:3, 3:], miss[i]) for i in range(H)])
+                lin_try = _linearise(body, P_new, V_try, tau_new, rtol)
+                if np.abs(_misses(lin_try, P_new)).sum() >= np.abs(miss).sum():
+                    break
+                V_new, lin_new = V_try, lin_try
             phi_new = merit(V_new, lin_new, P_new, N_new)
-        except RuntimeError:
+        except (RuntimeError, np.linalg.LinAlgError):
             phi_new = np.inf
         dec_pred = phi - predicted
+        if dec_pred <= cost_rtol * phi and float(np.linalg.norm(_misses(lin, P), axis=1).max()) < miss_tol:
+            status = "converged"  # the convex model sees no further decrease at a feasible point
+            break
         rho = (phi - phi_new) / dec_pred if dec_pred > 0 else (1.0 if phi_new <= phi else -1.0)
         if rho > 0.1 or (dec_pred <= 1e-14 * max(phi, 1e-300) and phi_new <= phi * (1 + 1e-12)):
             accepted += 1
             miss_old = float(np.abs(_misses(lin, P)).max())
             P, V0, tau, facet, Nn, lin = P_new, V_new, tau_new, fac_new, N_new, lin_new
+            flip = dt.value * prev_dt < 0
+            f_tau = np.where(flip, 0.5 * f_tau, np.minimum(1.2 * f_tau, 1.0))
+            flip_n = np.einsum("ij,ij->i", dab.value, prev_dab) < 0
+            f_node = np.where(flip_n, 0.5 * f_node, np.minimum(1.2 * f_node, 1.0))
+            prev_dt, prev_dab = dt.value.copy(), dab.value.copy()
             change = abs(phi - phi_new) / max(phi, 1e-300)
             phi = phi_new
             history.append(phi)
             max_miss = float(np.linalg.norm(_misses(lin, P), axis=1).max())
-            log.debug("scp %d: merit %.8g, max miss %.3g m, trust %.3g, rho %.3g", it, phi, max_miss, trust, rho)
+            log.debug("scp %d: merit %.8g, max miss %.3g m, trust %.3g, rho %.3g, dt %s, lam %.3g", it, phi, max_miss,
+                      trust, rho, np.round(dt.value, 3), lam)
             if rho > 0.5:
                 trust = min(2.0 * trust, 1.0)
             elif rho < 0.25:
