@@ -88,6 +88,28 @@ def main():
         r = f(b, V[[0, j]], [3000.0], normals=u[[0, j]], polish=b, **kw)
         print(f"{name:14s} {(r.total_dv - ref45) / ref45:11.2e} {r.iterations:6d} {r.wall_time:9.2f}")
 
+    try:
+        ito = bodies.itokawa(resolution="1k")
+    except FileNotFoundError:
+        print("\nItokawa 1k model absent (HOPOPT_DATA): skipping the 3-hop case")
+        return
+    from hopopt.hop import solve_hop
+
+    rng = np.random.default_rng(3)
+    a = ito.closest_point(np.array([-150.0, 20, 60]))[0]
+    c = ito.closest_point(np.array([30.0, -60, 60]))[0]
+    pts = [a] + [ito.closest_point(a + (c - a) * k / 3 + rng.normal(0, 6, 3))[0] for k in (1, 2)] + [c]
+    nodes, tofs = np.stack(pts), np.array([900.0, 1400.0, 1100.0])
+    seed = [solve_hop(ito, nodes[i], nodes[i + 1], tofs[i]) for i in range(3)]
+    v0 = np.stack([h.v0 for h in seed])
+    print(f"\nItokawa 1k (exact field), perturbed 3-hop seed, max_hop 80 m: seed sum|v0| "
+          f"{sum(h.delta_v for h in seed):.5f} m/s (cones up to "
+          f"{max(np.degrees(max(h.launch_angle, h.landing_angle)) for h in seed):.0f} deg)")
+    print(f"{'method':14s} {'sum|v0| [m/s]':>14s} {'success':>8s} {'iters':>6s} {'wall [s]':>9s}")
+    for name, f in (("ipopt rk4", refine_ipopt), ("scp", refine_scp)):
+        r = f(ito, nodes, tofs, v0=v0, max_hop=80.0)
+        print(f"{name:14s} {r.total_dv:14.5f} {str(r.success):>8s} {r.iterations:6d} {r.wall_time:9.2f}")
+
 
 if __name__ == "__main__":
     main()
