@@ -557,7 +557,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                  polish=True, integrator: str = "rk4", n_substeps: int = 4, free_tof: bool = True,
                  tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int = 8,
                  polish_tol: float = 1e-3, speed_eps: float | None = None, angle_tol_deg: float = 0.1,
-                 max_iter: int = 500, node_step: float | None = None) -> RefineResult:
+                 max_iter: int = 500, node_step: float | None = None, pass_rtol: float = 1e-5) -> RefineResult:
     """Optimise a seed multi-hop path with multiple shooting and Ipopt (all hops in one NLP).
 
     Parameters
@@ -610,6 +610,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         Projection distance of the free nodes that ends the facet hand-over.
     max_outer : int
         Largest number of NLP solves (surface hand-over passes).
+    pass_rtol : float
+        The passes also stop when the objective repeats that of one of the two
+        previous passes to this relative tolerance.
     node_step : float [m], optional
         Largest move of a free node per pass (a box in its tangent plane);
         default a quarter of the median seed chord.
@@ -824,7 +827,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                  outer, status, it, obj_val, proj)
         # done when the nodes are on their facets and (local normals) have stopped moving
         settled = moved < 0.99 * step and (path.user_normals or moved < 0.02 * body.normal_radius)
-        stalled = len(passes) > 1 and abs(passes[-2]["objective"] - obj_val) <= 1e-7 * abs(obj_val)
+        # stalled: the objective repeats (facet / normal hand-over can settle into a 2-cycle)
+        stalled = any(len(passes) > k and abs(passes[-1 - k]["objective"] - obj_val) <= pass_rtol * abs(obj_val)
+                      for k in (1, 2))
         if not solver_ok or (proj <= surface_tol and settled) or stalled:
             break
     if len(free) and passes[-1]["projection"] > surface_tol:
