@@ -189,6 +189,15 @@ def test_waypoint_stays_fixed(sphere):
     assert not np.array_equal(res.nodes[2], nodes[2])
 
 
+@pytest.mark.parametrize("method", ["ipopt", "scp"])
+def test_squared_objective_same_single_hop_optimum(sphere, method):
+    nodes, radial, phi = vertex_pair(sphere, 40.0)
+    f = refine_ipopt if method == "ipopt" else refine_scp
+    res = f(sphere, nodes, [3000.0], normals=radial, polish=sphere, objective="sum_speed_squared")
+    assert res.success, res.message
+    assert res.total_dv == pytest.approx(v_cone45(sphere.gm, phi), rel=1e-6)
+
+
 def test_fixed_tof(sphere):
     """Fixed nodes and tof leave no freedom: the result is the seed's Lambert hop (steeper than 45 deg)."""
     nodes, radial, phi = vertex_pair(sphere, 40.0)
