@@ -11,7 +11,7 @@ Usage::
     OPENBLAS_NUM_THREADS=1 python benchmarks/plan.py                      # Fig 6 (ea+scp) and Fig 7 (ea)
     python benchmarks/plan.py --method ea --population 4 --generations 3
     python benchmarks/plan.py --scenarios fig6 --method ea+refine
-    python benchmarks/plan.py --fast                                      # 4k planning / 1k search
+    python benchmarks/plan.py --fast                                      # 4k model, search on its fast field
 """
 
 from __future__ import annotations
@@ -49,11 +49,11 @@ def main(argv=None):
     ap.add_argument("--delta", type=float, default=50.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=0)
-    ap.add_argument("--fast", action="store_true", help="plan on the 4k model, search on the 1k one")
+    ap.add_argument("--fast", action="store_true", help="plan on the 4k model, search on its fast field")
     args = ap.parse_args(argv)
     try:
         body = bodies.itokawa(resolution="4k" if args.fast else "full")
-        search = bodies.itokawa(resolution="1k" if args.fast else "4k")
+        search = body.with_gravity("fast") if args.fast else bodies.itokawa(resolution="4k")
     except FileNotFoundError as exc:
         print(f"Gaskell Itokawa model absent ({exc}); nothing to benchmark", file=sys.stderr)
         return 1

@@ -27,12 +27,15 @@ def load_bodies(fast: bool):
     """(planning body, search body, display mesh, real?) — the Gaskell model, else itokawa_like with a notice.
 
     Full mode plans on the 49k-facet model and searches on the 4k decimation; ``--fast`` plans on the 4k
-    model and searches on the 1k one.
+    model and searches on the same mesh with the fast field (the 1k mesh is too coarse for 45 deg cones
+    found on it to hold on the 4k one).
     """
-    plan_res, search_res = ("4k", "1k") if fast else ("full", "4k")
     try:
-        body = bodies.itokawa(resolution=plan_res)
-        search = bodies.itokawa(resolution=search_res)
+        if fast:
+            body = bodies.itokawa(resolution="4k")
+            return body, body.with_gravity("fast"), body.mesh, True
+        body = bodies.itokawa(resolution="full")
+        search = bodies.itokawa(resolution="4k")
         return body, search, search.mesh, True
     except FileNotFoundError as exc:
         print(f"NOTICE: real Itokawa model not found ({exc}); using hopopt.bodies.itokawa_like instead "

@@ -217,13 +217,13 @@ def test_figure6_delta50_on_gaskell_itokawa(itokawa_full, itokawa_4k):
 
 
 @pytest.mark.slow
-def test_figure7_waypoints_in_order_goal_snapped(itokawa_4k, itokawa_1k):
+def test_figure7_waypoints_in_order_goal_snapped(itokawa_4k):
     """Figure 7 (right): two waypoints visited in order; the goal (0.8 m inside the full mesh, 0.66 m inside
-    the 4k one used here to keep the test short) is snapped with a warning."""
+    the 4k one used here to keep the test short; search on its fast field) is snapped with a warning."""
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         plan = hopopt.plan_path(itokawa_4k, FIG7_START, FIG7_GOAL, waypoints=FIG7_WAYPOINTS, max_hop=50.0,
-                                method="rrt", seed=0, search_body=itokawa_1k, goal_bias=0.5)
+                                method="rrt", seed=0, goal_bias=0.5)
     msgs = [str(w.message) for w in rec if issubclass(w.category, UserWarning)]
     assert any(m.startswith("goal=") and "inside" in m and "snapped" in m for m in msgs), msgs
     _check_plan(plan, 50.0, verify_tol=0.5)

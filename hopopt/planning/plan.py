@@ -397,9 +397,10 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
     for i in it:
         r0, rf = final_nodes[i], final_nodes[i + 1]
         best = None
-        for f in (1.0, *REPAIR_TOF_FACTORS):
+        f, fallback = 1.0, list(REPAIR_TOF_FACTORS)
+        for attempt in range(1 + len(REPAIR_TOF_FACTORS)):
             tof = float(s_tofs[i]) * f
-            guess = s_v0[i] if f == 1.0 else (best.v0 if best is not None and best.success else s_v0[i])
+            guess = s_v0[i] if best is None or not best.success else best.v0
             if fast is not None:
                 h = solve_hop(fast, r0, rf, tof, guess=guess, polish_with=exact, on_failure="return",
                               surface_tol=surface_tol)
@@ -411,10 +412,16 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
                 best = h
             if h.admissible:
                 best = h
-                if f != 1.0:
-                    notes.append(f"hop {i}: repaired with tof x{f:g}")
-                    s_tofs[i] = tof
+                if attempt:
+                    notes.append(f"hop {i}: repaired with tof x{f:.3g}")
                 break
+            worst = max(h.launch_angle, h.landing_angle)
+            if h.success and worst > MAX_CONE_ANGLE and not h.escapes:
+                # too flat on this mesh: lengthen the flight toward 3 deg inside the cone (flat-ground tof^2 ~ cot)
+                g = math.sqrt(math.tan(min(worst, math.radians(89.0))) / math.tan(MAX_CONE_ANGLE - math.radians(3.0)))
+                f *= min(max(g, 1.05), 2.0)
+            else:
+                f = fallback.pop(0) if fallback else f * 0.9
         hops.append(best)
         misses.append(best.verify(exact) if best.success else float("inf"))
     timings["verify"] = time.perf_counter() - t0
