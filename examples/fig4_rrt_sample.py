@@ -1,7 +1,7 @@
 """Figure 4 of Kalita & Thangavelautham: one random sample (surface RRT) on Itokawa.
 
 Start [-144, 53.21, 84.67] m, goal [222.5, -49.89, 49.26] m, hop range Delta = 50 m.
-The RRT grows on the search mesh (4k decimation; 1k with ``--fast``), its path
+The RRT grows on the search mesh (4k decimation; with ``--fast`` the 4k mesh's fast field), its path
 is re-solved and verified on the planning mesh (Gaskell Q=64, 49k facets; 4k
 with ``--fast``). Writes ``fig4_rrt_sample.png`` (tree and hops over the mesh)
 and ``fig4_rrt_sample.csv/.md`` (per-hop table) to ``--out``.
@@ -31,7 +31,7 @@ import hopopt  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/fig4"))
-    ap.add_argument("--fast", action="store_true", help="4k/1k meshes (CI)")
+    ap.add_argument("--fast", action="store_true", help="4k model only (CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--delta", type=float, default=50.0, help="hop range Delta [m]")
     ap.add_argument("--iterations", type=int, default=300, help="RRT iteration budget K")

@@ -6,7 +6,7 @@ paper does not give a and b), hops at most max(b) = 50 m. Left panel: the
 best plan of seed 0, searched on the 4k model and verified on the full Gaskell
 model. Right panel: best and mean cost J (Eq. 10) per generation, averaged over
 ``--seeds`` runs, with standard-deviation bars (the paper: 51 generations, 10
-runs). ``--fast``: 4k/1k meshes, 2 seeds, 4 generations, N = 4.
+runs). ``--fast``: 4k model only, 2 seeds, 4 generations, N = 4.
 
 Usage::
 
@@ -35,7 +35,7 @@ import hopopt  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/fig6"))
-    ap.add_argument("--fast", action="store_true", help="4k/1k meshes and small budgets (CI)")
+    ap.add_argument("--fast", action="store_true", help="4k model only and small budgets (CI)")
     ap.add_argument("--seeds", type=int, default=None, help="runs for the convergence plot (10; fast 2)")
     ap.add_argument("--generations", type=int, default=None, help="generations after the initial one (50; fast 4)")
     ap.add_argument("--population", type=int, default=None, help="N (10; fast 4)")

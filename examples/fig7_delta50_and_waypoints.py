@@ -4,7 +4,7 @@ Left: start [-144, 53.21, 84.67] m to goal [222.5, -49.89, 49.26] m. Right:
 start [-239.4, 88.88, 17.58] m to goal [281.4, -10.15, 15.31] m (0.8 m inside
 the Gaskell mesh: snapped to the nearest surface point with a warning) through
 the waypoints [-64.27, -122.3, 40.22] m and [135.9, -40.59, 107.9] m, visited
-in order. Each leg is planned by the EA on the 4k model (1k with ``--fast``)
+in order. Each leg is planned by the EA on the 4k model (its fast field with ``--fast``)
 and verified on the full model (4k with ``--fast``). Writes
 ``fig7_delta50_and_waypoints.png`` and one table per panel to ``--out``.
 
@@ -43,7 +43,7 @@ import hopopt  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/fig7"))
-    ap.add_argument("--fast", action="store_true", help="4k/1k meshes and small budgets (CI)")
+    ap.add_argument("--fast", action="store_true", help="4k model only and small budgets (CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--delta", type=float, default=50.0)
     ap.add_argument("--generations", type=int, default=None, help="EA generations (20; fast 2)")
