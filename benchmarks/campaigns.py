@@ -7,7 +7,8 @@ campaign (same seed); the results are checked to be bit-for-bit identical.
 
     python benchmarks/campaigns.py [--targets 100] [--tofs 3] [--range 150] [--gravity fast] [--no-dask]
 
-Wall times include the pool's worker start-up and per-worker body rebuild
+``task CPU`` is the CPU time of the task threads (``time.thread_time``) summed
+over the tasks. Wall times include the pool's worker start-up and per-worker body rebuild
 (they are part of a campaign's cost); the Dask cluster is started before the
 timer (its start-up is printed separately). The machine is shared: the load
 average is printed before and after.
@@ -90,12 +91,17 @@ def main() -> None:
             rows.append((kind, n, wall, res, extra))
             print(f"  ... {kind} x{n}: {wall:.1f} s (load {load()})", flush=True)
     print()
-    print(f"{'executor':<11} {'workers':>7} {'wall [s]':>9} {'hops/s':>7} {'speed-up':>9} {'reachable':>10}  notes")
+    print(f"{'executor':<11} {'workers':>7} {'wall [s]':>9} {'hops/s':>7} {'speed-up':>9} {'task CPU [s]':>12} "
+          f"{'CPU/hop [s]':>11} {'CPU/(wall*n)':>12} {'reachable':>10}  notes")
     base = {}
     for kind, n, wall, res, extra in rows:
         base.setdefault(kind, wall)
         print(f"{kind:<11} {n:>7d} {wall:>9.1f} {res.n_hops / wall:>7.2f} {base[kind] / wall:>8.2f}x "
+              f"{res.task_cpu_time:>12.1f} {res.task_cpu_time / res.n_hops:>11.3f} "
+              f"{res.task_cpu_time / (wall * n):>12.2f} "
               f"{res.n_reachable:>4d}/{len(res.reachable):<5d}  chunksize {res.chunksize}; {extra}")
+    print("speed-up: 1-worker wall / this wall, same executor kind. CPU/(wall*n): share of the n cores the "
+          "workers actually got (the machine is shared; a low value means other load, not poor scaling).")
     print(f"\nall runs bit-for-bit identical: {all(same(results[0], r) for r in results[1:])}")
     ok = results[0].reachable
     if ok.any():

@@ -224,25 +224,35 @@ def _chunks(n: int, chunksize, n_workers: int) -> tuple[list[np.ndarray], int]:
     return [np.arange(i, min(i + chunksize, n)) for i in range(0, n, chunksize)], chunksize
 
 
+def _timed(fn, idx, *args):
+    """Run one task; its rows, the task thread's CPU time [s] and its wall time [s]."""
+    c0, w0 = time.thread_time(), time.perf_counter()
+    rows = fn(idx, *args)
+    return rows, time.thread_time() - c0, time.perf_counter() - w0
+
+
 def _run(fn, chunks, args, executor, progress: bool, desc: str, on_error):
     """Submit ``fn(idx, *args)`` per chunk; {chunk number: result}. A chunk whose task raised gets
-    ``on_error(idx, exc)`` instead (its items are then flagged, never dropped)."""
+    ``on_error(idx, exc)`` instead (its items are then flagged, never dropped). Also returns the
+    summed task CPU and wall times [s]."""
     from tqdm.auto import tqdm
 
     if not hasattr(executor, "submit"):
         raise ValueError(f"executor must be a concurrent.futures.Executor (has .submit), got {type(executor).__name__}")
-    futures = {executor.submit(fn, idx, *args): j for j, idx in enumerate(chunks)}
+    futures = {executor.submit(_timed, fn, idx, *args): j for j, idx in enumerate(chunks)}
     out = {}
+    cpu = wall = 0.0
     with tqdm(total=sum(len(c) for c in chunks), desc=desc, disable=not progress, unit="item") as bar:
         for fut in as_completed(futures):
             j = futures[fut]
             try:
-                out[j] = fut.result()
+                out[j], c, w = fut.result()
+                cpu, wall = cpu + c, wall + w
             except Exception as exc:
                 log.warning("%s: task for items %d-%d failed: %r", desc, chunks[j][0], chunks[j][-1], exc)
                 out[j] = on_error(chunks[j], exc)
             bar.update(len(chunks[j]))
-    return out
+    return out, cpu, wall
 
 
 def _check_run_args(executor, chunksize) -> None:
@@ -310,6 +320,10 @@ class ReachabilityResult:
         The campaign ran (every target has a speed or a reason).
     message : str
     wall_time : float [s]
+    task_cpu_time, task_wall_time : float [s]
+        CPU time of the task threads and wall time of the tasks, summed
+        (``task_cpu_time / (wall_time * n_workers)`` is the parallel
+        efficiency actually obtained on a shared machine).
     """
 
     site: np.ndarray
@@ -336,11 +350,13 @@ class ReachabilityResult:
     success: bool
     message: str
     wall_time: float
+    task_cpu_time: float = 0.0
+    task_wall_time: float = 0.0
 
     _ARRAYS = ("site", "targets", "facets", "chord", "tof_grid", "min_speed", "best_tof", "best_v0", "reachable",
                "speed_grid", "converged_grid", "admissible_grid")
     _SCALARS = ("mode", "max_range", "seed", "body_name", "gravity", "n_hops", "n_workers", "chunksize", "success",
-                "message", "wall_time")
+                "message", "wall_time", "task_cpu_time", "task_wall_time")
 
     @property
     def n_reachable(self) -> int:
@@ -639,6 +655,7 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
     work = np.nonzero(in_range)[0]
     ex, n_workers, own = _with_executor(executor) if len(work) else (None, 0, False)
     chunksize_used = 0
+    task_cpu = task_wall = 0.0
     try:
         if len(work):
             chunks, chunksize_used = _chunks(len(work), chunksize, n_workers)
@@ -647,8 +664,8 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
             def on_error(idx, exc):
                 return [(int(i), np.full(m, np.nan), np.full((m, 3), np.nan), np.zeros(m, bool), np.zeros(m, bool),
                          [f"task failed: {type(exc).__name__}: {exc}"]) for i in idx]
-            res = _run(_reach_task, chunks, (spec, site, pts, grid, hop_options), ex, progress, "reachability",
-                       on_error)
+            res, task_cpu, task_wall = _run(_reach_task, chunks, (spec, site, pts, grid, hop_options), ex,
+                                            progress, "reachability", on_error)
             for rows in res.values():
                 for i, sp, v0, cv, ad, why in rows:
                     speed_grid[i], v0_grid[i], conv[i], adm[i] = sp, v0, cv, ad
@@ -673,7 +690,7 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
         admissible_grid=adm, mode=mode, max_range=max_range, seed=_seed_int(seed),
         body_name=local.name, gravity=spec.kind if spec.kind != "pickled" else local.gravity.name,
         n_hops=int(len(work) * m), n_workers=int(n_workers), chunksize=int(chunksize_used), success=True,
-        message=msg, wall_time=time.perf_counter() - t0)
+        message=msg, wall_time=time.perf_counter() - t0, task_cpu_time=task_cpu, task_wall_time=task_wall)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -733,6 +750,8 @@ class DispersionResult:
         At least two samples landed (the covariance exists).
     message : str
     wall_time : float [s]
+    task_cpu_time, task_wall_time : float [s]
+        Summed over the tasks (see :class:`ReachabilityResult`).
     """
 
     landing_points: np.ndarray
@@ -764,6 +783,8 @@ class DispersionResult:
     success: bool
     message: str
     wall_time: float
+    task_cpu_time: float = 0.0
+    task_wall_time: float = 0.0
     extra: dict = field(default_factory=dict)
 
     def ellipse_points(self, k: float = 1.0, n: int = 100) -> np.ndarray:
@@ -922,8 +943,8 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
 
         def on_error(idx, exc):
             return [(int(i), 2, None, np.nan, f"task failed: {type(exc).__name__}: {exc}") for i in idx]
-        res = _run(_disp_task, chunks, (spec, r0, vel, max_time, escape_radius, prop_options), ex, progress,
-                   "dispersion", on_error)
+        res, task_cpu, task_wall = _run(_disp_task, chunks, (spec, r0, vel, max_time, escape_radius, prop_options),
+                                        ex, progress, "dispersion", on_error)
         nominal = _disp_task([0], spec, r0, v0[None], max_time, escape_radius, prop_options)[0]
     finally:
         if own:
@@ -973,5 +994,5 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
         orientation=orient, escape_probability=p_esc, speed_sigma=sig["speed_sigma"],
         angle_sigma=sig["angle_sigma"], n_samples=n, seed=entropy, max_time=float(max_time),
         escape_radius=float(escape_radius), n_workers=int(n_workers), chunksize=int(cs), success=ok,
-        message=msg, wall_time=time.perf_counter() - t0,
+        message=msg, wall_time=time.perf_counter() - t0, task_cpu_time=task_cpu, task_wall_time=task_wall,
         extra={"nominal_reason": nominal[4]})
