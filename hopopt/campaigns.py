@@ -14,7 +14,9 @@ Execution
 Every campaign takes any :class:`concurrent.futures.Executor` (default: a
 local :class:`~concurrent.futures.ProcessPoolExecutor` with ``os.cpu_count()``
 workers, started from a ``forkserver`` so that threads in the calling process
-are never forked). A Dask ``Client.get_executor()`` works unchanged. The work
+are never forked; as with any non-fork start method, a script must call the
+campaign under ``if __name__ == "__main__":``). A Dask
+``Client.get_executor()`` works unchanged. The work
 is cut into chunks (each task solves ``chunksize`` targets or samples) so the
 per-task overhead stays small.
 
