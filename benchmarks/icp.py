@@ -163,6 +163,7 @@ def main():
     ap.add_argument("--voxel", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-hop", action="store_true", help="skip the drift part")
+    ap.add_argument("--no-pairs", action="store_true", help="skip the per-pair part")
     ap.add_argument("--hop-methods", default=",".join(METHODS))
     args = ap.parse_args()
     res = "4k" if args.fast else "full"
@@ -176,6 +177,14 @@ def main():
     o3d = _o3d()
     print(f"# ICP benchmark on {body.name} ({len(body.mesh.faces)} facets), open3d {o3d.__version__}, "
           f"{n_pairs} pairs, voxel {args.voxel} m, seed {args.seed}")
+    if not args.no_pairs:
+        pair_tables(body, n_pairs, args)
+    if args.no_hop:
+        return
+    hop_table(body, rate, args)
+
+
+def pair_tables(body, n_pairs, args):
     rows, pairs = pair_benchmark(body, n_pairs, args.seed, args.voxel)
     npts = np.mean([len(p[0]) for p in pairs])
     print(f"\n## Per pair (median over {n_pairs} pairs, ~{npts:.0f} raw points per scan, prior error 1 m / 1 deg)\n")
@@ -189,8 +198,9 @@ def main():
               f"{np.median(h['re']):.4f} | {np.median(o['re']):.4f} | {np.median(h['it']):.0f} |")
     print("\n(max translation error over pairs [cm]: " + ", ".join(
         f"{m} hopopt {100 * h['te'].max():.1f} / Open3D {100 * o['te'].max():.1f}" for m, h, o in rows) + ")")
-    if args.no_hop:
-        return
+
+
+def hop_table(body, rate, args):
     try:
         grav = bodies.itokawa(resolution="1k")
     except FileNotFoundError:
