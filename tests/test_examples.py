@@ -1,0 +1,27 @@
+"""Every figure example runs in its ``--fast`` mode and writes its PNG (the examples cannot rot)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = sorted(p for p in (Path(__file__).resolve().parents[1] / "examples").glob("fig*.py"))
+
+
+def test_one_example_per_paper_figure():
+    figs = {p.stem.split("_")[0] for p in EXAMPLES}
+    assert {"fig2", "fig3", "fig4", "fig6", "fig7", "fig8"} <= figs, figs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_fast_mode(script, tmp_path):
+    res = subprocess.run([sys.executable, str(script), "--fast", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=900, env={**os.environ,
+                         "MPLBACKEND": "Agg"})
+    assert res.returncode == 0, f"{script.name} failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+    assert list(tmp_path.rglob("*.png")), f"{script.name} wrote no PNG into {tmp_path}"
