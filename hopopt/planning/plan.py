@@ -18,6 +18,8 @@ Pipeline (each stage timed in ``PlanResult.timings``):
    and re-propagated on the exact field with an independent integrator
    (:meth:`HopResult.verify`); misses above ``verify_tol`` are reported. A hop
    that fails on the final mesh is retried with a few scaled transfer times.
+   When a refined path fails there, the EA's path is verified instead (the
+   optimiser drives the constraints to their bounds on the search mesh).
 
 When the search mesh differs from the planning mesh the search leaves margins
 (``cone_margin_deg``, default 3 deg, and the mesh gap off ``max_hop``) so that
@@ -351,6 +353,7 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
     s_v0 = np.asarray(s_v0, float)
     search_dv = float(np.linalg.norm(s_v0, axis=1).sum())
     refined_dv = None
+    ea_nodes, ea_tofs, ea_v0 = s_nodes, s_tofs, s_v0
     if refine_fn is not None:
         t0 = time.perf_counter()
         # a hair inside the bounds: the optimiser lands on them, the final re-solve must not cross them
@@ -370,14 +373,6 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
             log.warning("refinement did not improve a feasible path (%s); keeping the EA's best", rr.message)
     # ---------------------------------------------------------------- final solve + verification
     t0 = time.perf_counter()
-    final_nodes = s_nodes.copy()
-    k_fixed = 0
-    for i in range(len(final_nodes)):
-        if fixed[i]:
-            final_nodes[i] = pts[k_fixed]
-            k_fixed += 1
-        elif gap > 0.0:
-            final_nodes[i] = body.closest_point(s_nodes[i])[0]
     vb = verify_body if verify_body is not None else body
     exact = vb.exact
     fast = None
@@ -388,70 +383,93 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
             fast = vb.with_gravity("fast")
         except Exception as exc:  # noqa: BLE001
             log.info("fast field unavailable for the final solve (%s)", exc)
-    hops, misses, notes = [], [], []
-    n_final, ev_final = 0, 0
-    it = range(len(s_tofs))
-    if progress:
-        from tqdm.auto import tqdm
-        it = tqdm(it, desc="verify", unit="hop", leave=False)
-    for i in it:
-        r0, rf = final_nodes[i], final_nodes[i + 1]
-        best = None
-        f, fallback = 1.0, list(REPAIR_TOF_FACTORS)
-        for attempt in range(1 + len(REPAIR_TOF_FACTORS)):
-            tof = float(s_tofs[i]) * f
-            guess = s_v0[i] if best is None or not best.success else best.v0
-            if fast is not None:
-                h = solve_hop(fast, r0, rf, tof, guess=guess, polish_with=exact, on_failure="return",
-                              surface_tol=surface_tol)
-            else:
-                h = solve_hop(exact, r0, rf, tof, guess=guess, on_failure="return", surface_tol=surface_tol)
-            n_final += 1
-            ev_final += h.gravity_evaluations
-            if best is None:
-                best = h
-            if h.admissible:
-                best = h
-                if attempt:
-                    notes.append(f"hop {i}: repaired with tof x{f:.3g}")
-                break
-            worst = max(h.launch_angle, h.landing_angle)
-            if h.success and worst > MAX_CONE_ANGLE and not h.escapes:
-                # too flat on this mesh: lengthen the flight toward 3 deg inside the cone (flat-ground tof^2 ~ cot)
-                g = math.sqrt(math.tan(min(worst, math.radians(89.0))) / math.tan(MAX_CONE_ANGLE - math.radians(3.0)))
-                f *= min(max(g, 1.05), 2.0)
-            else:
-                f = fallback.pop(0) if fallback else f * 0.9
-        hops.append(best)
-        misses.append(best.verify(exact) if best.success else float("inf"))
+
+    def final_stage(s_nodes, s_tofs, s_v0):
+        final_nodes = s_nodes.copy()
+        k_fixed = 0
+        for i in range(len(final_nodes)):
+            if fixed[i]:
+                final_nodes[i] = pts[k_fixed]
+                k_fixed += 1
+            elif gap > 0.0:
+                final_nodes[i] = body.closest_point(s_nodes[i])[0]
+        hops, misses, notes = [], [], []
+        n_final, ev_final = 0, 0
+        it = range(len(s_tofs))
+        if progress:
+            from tqdm.auto import tqdm
+            it = tqdm(it, desc="verify", unit="hop", leave=False)
+        for i in it:
+            r0, rf = final_nodes[i], final_nodes[i + 1]
+            best = None
+            f, fallback = 1.0, list(REPAIR_TOF_FACTORS)
+            for attempt in range(1 + len(REPAIR_TOF_FACTORS)):
+                tof = float(s_tofs[i]) * f
+                guess = s_v0[i] if best is None or not best.success else best.v0
+                if fast is not None:
+                    h = solve_hop(fast, r0, rf, tof, guess=guess, polish_with=exact, on_failure="return",
+                                  surface_tol=surface_tol)
+                else:
+                    h = solve_hop(exact, r0, rf, tof, guess=guess, on_failure="return", surface_tol=surface_tol)
+                n_final += 1
+                ev_final += h.gravity_evaluations
+                if best is None:
+                    best = h
+                if h.admissible:
+                    best = h
+                    if attempt:
+                        notes.append(f"hop {i}: repaired with tof x{f:.3g}")
+                    break
+                worst = max(h.launch_angle, h.landing_angle)
+                if h.success and worst > MAX_CONE_ANGLE and not h.escapes:
+                    # too flat on this mesh: lengthen the flight toward 3 deg inside the cone (flat-ground tof^2 ~ cot)
+                    g = math.sqrt(math.tan(min(worst, math.radians(89.0)))
+                                  / math.tan(MAX_CONE_ANGLE - math.radians(3.0)))
+                    f *= min(max(g, 1.05), 2.0)
+                else:
+                    f = fallback.pop(0) if fallback else f * 0.9
+            hops.append(best)
+            misses.append(best.verify(exact) if best.success else float("inf"))
+        chords = np.linalg.norm(np.diff(final_nodes, axis=0), axis=1)
+        margins = {
+            "escape": np.array([h.escape_speed - h.delta_v for h in hops]),
+            "launch_cone_deg": np.array([math.degrees(MAX_CONE_ANGLE - h.launch_angle) for h in hops]),
+            "landing_cone_deg": np.array([math.degrees(MAX_CONE_ANGLE - h.landing_angle) for h in hops]),
+            "clearance": np.array([h.clearance for h in hops]),
+            "range": max_hop - chords,
+            "verify_miss": np.array(misses),
+        }
+        problems = []
+        for i, h in enumerate(hops):
+            why = list(h.violations)
+            if chords[i] > max_hop * (1 + 1e-9):
+                why.append(f"chord {chords[i]:.2f} m > max_hop {max_hop:g} m")
+            if not misses[i] <= verify_tol:
+                why.append(f"exact re-propagation misses by {misses[i]:.3g} m > verify_tol {verify_tol:g} m")
+            if why:
+                problems.append(f"hop {i}: " + "; ".join(why))
+        ok = not problems
+        total = float(sum(h.delta_v for h in hops))
+        if ok:
+            msg = f"{len(hops)} admissible hops, total Delta-v {total:.5g} m/s, verified on the exact field"
+        else:
+            msg = f"{len(problems)} of {len(hops)} hops fail on the planning body: " + " | ".join(problems)
+        if notes:
+            msg += " (" + "; ".join(notes) + ")"
+        return hops, final_nodes, total, margins, ok, msg, n_final, ev_final
+
+    hops, final_nodes, total, margins, ok, msg, n_final, ev_final = final_stage(s_nodes, s_tofs.copy(), s_v0)
+    if not ok and refined_dv is not None:
+        # the optimiser pushes constraints to their bounds on the search mesh; fall back to the EA's path
+        h2, n2, t2, m2, ok2, msg2, nf2, ev2 = final_stage(ea_nodes, ea_tofs.copy(), ea_v0)
+        n_final += nf2
+        ev_final += ev2
+        if ok2:
+            msg = f"{msg2} (EA path: the refined path failed on the planning body: {msg})"
+            hops, final_nodes, total, margins, ok = h2, n2, t2, m2, ok2
+            stage["refine_rejected"] = True
     timings["verify"] = time.perf_counter() - t0
     tofs = np.array([h.tof for h in hops])
-    chords = np.linalg.norm(np.diff(final_nodes, axis=0), axis=1)
-    margins = {
-        "escape": np.array([h.escape_speed - h.delta_v for h in hops]),
-        "launch_cone_deg": np.array([math.degrees(MAX_CONE_ANGLE - h.launch_angle) for h in hops]),
-        "landing_cone_deg": np.array([math.degrees(MAX_CONE_ANGLE - h.landing_angle) for h in hops]),
-        "clearance": np.array([h.clearance for h in hops]),
-        "range": max_hop - chords,
-        "verify_miss": np.array(misses),
-    }
-    problems = []
-    for i, h in enumerate(hops):
-        why = list(h.violations)
-        if chords[i] > max_hop * (1 + 1e-9):
-            why.append(f"chord {chords[i]:.2f} m > max_hop {max_hop:g} m")
-        if not misses[i] <= verify_tol:
-            why.append(f"exact re-propagation misses by {misses[i]:.3g} m > verify_tol {verify_tol:g} m")
-        if why:
-            problems.append(f"hop {i}: " + "; ".join(why))
-    ok = not problems
-    total = float(sum(h.delta_v for h in hops))
-    if ok:
-        msg = f"{len(hops)} admissible hops, total Delta-v {total:.5g} m/s, verified on the exact field"
-    else:
-        msg = f"{len(problems)} of {len(hops)} hops fail on the planning body: " + " | ".join(problems)
-    if notes:
-        msg += " (" + "; ".join(notes) + ")"
     n_gen = max((len(h) for h in hb_legs), default=0)
     hb = np.sum([np.pad(h, (0, n_gen - len(h)), mode="edge") for h in hb_legs], axis=0) if hb_legs else np.array([])
     hm = np.sum([np.pad(h, (0, n_gen - len(h)), mode="edge") for h in hm_legs], axis=0) if hm_legs else np.array([])
