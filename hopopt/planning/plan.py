@@ -250,7 +250,9 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
     progress : bool
         tqdm bars.
     executor : concurrent.futures.Executor, optional
-        Process pool for the EA's fitness evaluation.
+        Process pool for the EA's fitness evaluation (the RRT samples and the final stage run in this
+        process). Workers rebuild the search body from its mesh and gravity kind with default options;
+        results do not depend on the pool or its size.
     refine_options : dict, optional
         Passed to the refinement function.
     search_rtol : float, optional
