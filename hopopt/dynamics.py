@@ -87,17 +87,19 @@ def _rhs_factory(model: GravityModel, w: float, stm: bool, disturbance):
     w2 = w * w
     ev = model.evaluate
 
+    def ballistic(out, t, y, g):
+        """(r', v') of Eq. 1 into out[:6]: v, g - 2 w x v - w x (w x r) + d."""
+        out[:3] = y[3:6]
+        out[3] = g[0] + 2 * w * y[4] + w2 * y[0]
+        out[4] = g[1] - 2 * w * y[3] + w2 * y[1]
+        out[5] = g[2]
+        if disturbance is not None:
+            out[3:6] += disturbance(t, y[:3], y[3:6])
+
     if not stm:
         def rhs(t, y):
-            r = y[:3]
-            g = ev(r[None, :], False).acceleration[0]
             out = np.empty(6)
-            out[:3] = y[3:6]
-            out[3] = g[0] + 2 * w * y[4] + w2 * y[0]
-            out[4] = g[1] - 2 * w * y[3] + w2 * y[1]
-            out[5] = g[2]
-            if disturbance is not None:
-                out[3:6] += disturbance(t, y[:3], y[3:6])
+            ballistic(out, t, y, ev(y[None, :3], False).acceleration[0])
             return out
         return rhs
 
@@ -105,16 +107,10 @@ def _rhs_factory(model: GravityModel, w: float, stm: bool, disturbance):
     Wc = np.diag([w2, w2, 0.0])
 
     def rhs_stm(t, y):
-        r = y[:3]
-        e = ev(r[None, :], True)
-        g, T = e.acceleration[0], e.gradient[0]
+        e = ev(y[None, :3], True)
+        T = e.gradient[0]
         out = np.empty(42)
-        out[:3] = y[3:6]
-        out[3] = g[0] + 2 * w * y[4] + w2 * y[0]
-        out[4] = g[1] - 2 * w * y[3] + w2 * y[1]
-        out[5] = g[2]
-        if disturbance is not None:
-            out[3:6] += disturbance(t, y[:3], y[3:6])
+        ballistic(out, t, y, e.acceleration[0])
         P = y[6:].reshape(6, 6)
         dP = np.empty((6, 6))
         dP[:3] = P[3:]
