@@ -87,7 +87,9 @@ class PlanResult:
     search_dv : float [m/s]
         Total launch speed of the search's path (EA best, before refinement).
     refined_dv : float [m/s] or None
-        Total launch speed after refinement (on the search body).
+        Total launch speed after refinement (on the search body); still set when the refined path
+        failed on the planning body and the EA's path was returned instead (then the message says so and
+        ``stage_results["refine_rejected"]`` is True).
     wall_time : float [s]
     """
 
