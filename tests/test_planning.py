@@ -248,3 +248,25 @@ def test_refinement_methods_do_not_increase_delta_v(ball, ends):
     assert plan.refined_dv <= plan.search_dv + 1e-9
     assert plan.total_dv <= plan.search_dv * (1 + 1e-3)
     assert plan.timings["refine"] > 0
+
+
+@pytest.mark.slow
+def test_fig4_example_runs(tmp_path, itokawa_4k):
+    """The Figure 4 example (--fast) writes its PNG and table."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "examples"
+    sys.path.insert(0, str(folder))
+    try:
+        spec = importlib.util.spec_from_file_location("fig4_rrt_sample", folder / "fig4_rrt_sample.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        rc = mod.main(["--fast", "--out", str(tmp_path)])
+    finally:
+        sys.path.remove(str(folder))
+    assert rc == 0
+    for name in ("fig4_rrt_sample.png", "fig4_rrt_sample.csv", "fig4_rrt_sample.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert len((tmp_path / "fig4_rrt_sample.csv").read_text().strip().splitlines()) >= 2
