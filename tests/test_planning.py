@@ -217,6 +217,19 @@ def test_figure6_delta50_on_gaskell_itokawa(itokawa_full, itokawa_4k):
 
 
 @pytest.mark.slow
+def test_figure6_refined_beats_ea_on_gaskell_itokawa(itokawa_full, itokawa_4k):
+    """Figure 6 with refinement (EA seed, SCP refinement on the 4k search model, final hops on the full model):
+    every constraint holds on the full model and the refined total Delta-v is at most the EA's best."""
+    plan = hopopt.plan_path(itokawa_full, FIG6_START, FIG6_GOAL, max_hop=50.0, method="ea+scp", seed=0,
+                            search_body=itokawa_4k, population=2, generations=1, inject=1)
+    _check_plan(plan, 50.0, verify_tol=0.5)
+    assert plan.refined_dv is not None and plan.refined_dv <= plan.search_dv, (plan.refined_dv, plan.search_dv)
+    # the returned (full-model) plan is the refined path, not the EA's fallback, and is cheaper than the EA's best
+    assert "instead" not in plan.message, plan.message
+    assert plan.total_dv <= plan.search_dv, (plan.total_dv, plan.search_dv)
+
+
+@pytest.mark.slow
 def test_figure7_waypoints_in_order_goal_snapped(itokawa_4k):
     """Figure 7 (right): two waypoints visited in order; the goal (0.8 m inside the full mesh, 0.66 m inside
     the 4k one used here to keep the test short; search on its fast field) is snapped with a warning."""
