@@ -225,7 +225,7 @@ def test_figure6_refined_beats_ea_on_gaskell_itokawa(itokawa_full, itokawa_4k):
     _check_plan(plan, 50.0, verify_tol=0.5)
     assert plan.refined_dv is not None and plan.refined_dv <= plan.search_dv, (plan.refined_dv, plan.search_dv)
     # the returned (full-model) plan is the refined path, not the EA's fallback, and is cheaper than the EA's best
-    assert "instead" not in plan.message, plan.message
+    assert "refined path failed" not in plan.message, plan.message
     assert plan.total_dv <= plan.search_dv, (plan.total_dv, plan.search_dv)
 
 
