@@ -22,7 +22,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from ._validate import as_points
+from ._validate import as_points, positive
 from .gravity.model import GravityModel
 
 log = logging.getLogger(__name__)
@@ -176,9 +176,7 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
     """
     (r0,), _ = as_points(r0, "r0")
     (v0,), _ = as_points(v0, "v0")
-    tof = float(tof)
-    if not np.isfinite(tof) or tof <= 0:
-        raise ValueError(f"tof must be finite and > 0 [s], got {tof!r}")
+    tof = positive(tof, "tof", "s")
     model = body.gravity
     n0 = getattr(model, "evaluations", 0)
     y0 = np.concatenate([r0, v0])

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ._validate import as_points
+from ._validate import as_points, positive
 from .dynamics import RTOL, Trajectory, _rhs_factory, propagate, sample_arc
 from .geometry import local_normals
 
@@ -233,12 +233,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     t_start = time.perf_counter()
     (r0,), _ = as_points(r0, "r0")
     (rf,), _ = as_points(rf, "rf")
-    try:
-        tof = float(tof)
-    except (TypeError, ValueError):
-        raise ValueError(f"tof must be a number [s], got {tof!r}") from None
-    if not np.isfinite(tof) or tof <= 0:
-        raise ValueError(f"tof must be finite and > 0 [s], got {tof!r}")
+    tof = positive(tof, "tof", "s")
     if on_failure not in ("raise", "return"):
         raise ValueError(f"on_failure={on_failure!r}: use 'raise' or 'return'")
     if not tol > 0:

@@ -197,6 +197,16 @@ def _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol) -> _Pat
     return _Path(P, T, V.copy(), fixed, N, user_normals, np.asarray(f), float(np.linalg.norm(V, axis=1).sum()))
 
 
+def _tof_limits(tofs: np.ndarray, tof_bounds) -> tuple[np.ndarray, np.ndarray]:
+    """Per-hop (low, high) transfer-time bounds [s]: ``tof_bounds`` for every hop, or 1/20..20x the seed."""
+    if tof_bounds is None:
+        return tofs / 20.0, tofs * 20.0
+    lo, hi = (float(x) for x in tof_bounds)
+    if not (0 < lo < hi):
+        raise ValueError(f"tof_bounds must be (low, high) with 0 < low < high [s], got {tof_bounds!r}")
+    return np.full(len(tofs), lo), np.full(len(tofs), hi)
+
+
 def _check_common(max_cone_deg, objective, max_hop, clearance_min):
     if not (0.0 < float(max_cone_deg) < 90.0):
         raise ValueError(f"max_cone_deg must be in (0, 90) [deg], got {max_cone_deg!r}")
@@ -652,13 +662,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
     eps = (1e-4 * Vs) if speed_eps is None else float(speed_eps)
     cth2 = np.cos(np.deg2rad(max_cone_deg)) ** 2
     F, _keep = _interval_function(body, integrator, H * M, int(n_substeps))
-    if tof_bounds is None:
-        tlo, thi = path.tofs / 20.0, path.tofs * 20.0
-    else:
-        lo, hi = (float(x) for x in tof_bounds)
-        if not (0 < lo < hi):
-            raise ValueError(f"tof_bounds must be (low, high) with 0 < low < high [s], got {tof_bounds!r}")
-        tlo, thi = np.full(H, lo), np.full(H, hi)
+    tlo, thi = _tof_limits(path.tofs, tof_bounds)
     if not free_tof:
         tlo, thi = path.tofs.copy(), path.tofs.copy()
 

@@ -45,7 +45,7 @@ import numpy as np
 
 from ..dynamics import propagate
 from ..geometry import local_normals
-from .refine import RefineResult, Violation, _check_common, _finish, _plane_basis, _polish_body, _prepare
+from .refine import RefineResult, Violation, _check_common, _finish, _plane_basis, _polish_body, _prepare, _tof_limits
 
 log = logging.getLogger(__name__)
 
@@ -128,13 +128,7 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
     lam_max = 1e4 * lam
     n_penalty = 0
     tan_c = np.tan(np.deg2rad(max_cone_deg))
-    if tof_bounds is None:
-        tlo, thi = path.tofs / 20.0, path.tofs * 20.0
-    else:
-        lo, hi = (float(x) for x in tof_bounds)
-        if not (0 < lo < hi):
-            raise ValueError(f"tof_bounds must be (low, high) with 0 < low < high [s], got {tof_bounds!r}")
-        tlo, thi = np.full(H, lo), np.full(H, hi)
+    tlo, thi = _tof_limits(path.tofs, tof_bounds)
     P, V0 = path.nodes.copy(), path.v0s.copy()
     tau = np.clip(path.tofs.copy(), tlo, thi)
     Nn, facet = path.normals.copy(), path.facets.copy()
