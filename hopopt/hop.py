@@ -176,12 +176,15 @@ def _check_surface(body, p: np.ndarray, name: str, tol: float) -> None:
 def arc_clearance(body, traj: Trajectory, r0: np.ndarray, rf: np.ndarray, *, spacing: float = 0.5,
                   end_zone: float | None = None) -> float:
     """Lowest signed height [m] of the arc above the mesh, ignoring samples within
-    ``end_zone`` metres of its two ends (default: the body's normal radius)."""
-    ez = body.normal_radius if end_zone is None else float(end_zone)
+    ``end_zone`` metres of its two ends (default: the body's normal radius, at most a
+    quarter of the chord so that short hops are still checked)."""
+    chord = float(np.linalg.norm(rf - r0))
+    ez = min(body.normal_radius, 0.25 * chord) if end_zone is None else float(end_zone)
     _, rs = sample_arc(traj, spacing)
     far = (np.linalg.norm(rs - r0, axis=1) > ez) & (np.linalg.norm(rs - rf, axis=1) > ez)
-    if not far.any():
-        return float("inf")
+    if not far.any():  # a hop shorter than the sampling: judge it by its interior samples
+        far = np.zeros(len(rs), dtype=bool)
+        far[1:-1] = True
     h, _ = body.surface.signed_height(rs[far])
     return float(h.min())
 

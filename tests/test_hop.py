@@ -145,3 +145,13 @@ def test_fig2_two_stage_polish_within_1cm(fig2_fast_hops, itokawa_full):
         assert p.polish_iterations >= 1  # the fast field alone misses by centimetres
         assert p.miss <= 1e-3
         assert p.verify() <= 0.01
+
+
+def test_short_hop_clearance_is_measured(itokawa_4k):
+    """A hop shorter than the normal-averaging radius still gets a finite clearance from its arc."""
+    b = itokawa_4k
+    r0 = b.closest_point(FIG2_R0)[0]
+    rf = b.closest_point(r0 + 4.0 * np.cross(b.surface_normal(r0), [0.0, 0.0, 1.0]))[0]
+    assert np.linalg.norm(rf - r0) < b.normal_radius
+    h = solve_hop(b, r0, rf, 400.0)
+    assert np.isfinite(h.clearance) and h.clearance > 0
