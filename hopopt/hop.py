@@ -15,10 +15,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ._validate import as_points, positive
-from .dynamics import RTOL, Trajectory, _rhs_factory, propagate, sample_arc
+from .dynamics import RTOL, Trajectory, propagate, sample_arc
 from .geometry import local_normals
 
 log = logging.getLogger(__name__)
@@ -147,15 +146,10 @@ class HopResult:
         b = body if body is not None else self._body
         if b is None:
             raise ValueError("body is required for a result without a stored body")
-        b = b.exact
-        rhs = _rhs_factory(b.gravity, b.spin_rate, False, None)
-        R, vc = b.radius, np.sqrt(b.gm / b.radius)
-        atol = rtol * np.array([R, R, R, vc, vc, vc])
-        sol = solve_ivp(rhs, (0.0, self.tof), np.concatenate([self.r0, self.v0]), method=method,
-                        rtol=rtol, atol=atol)
-        if not sol.success:
-            raise HopError(f"verification integrator failed: {sol.message}")
-        return float(np.linalg.norm(sol.y[:3, -1] - self.rf))
+        tr = propagate(b.exact, self.r0, self.v0, self.tof, rtol=rtol, method=method, dense=False)
+        if not tr.success:
+            raise HopError(f"verification integrator failed: {tr.message}")
+        return float(np.linalg.norm(tr.final_state[:3] - self.rf))
 
 
 def _fail(on_failure: str, result: HopResult) -> HopResult:
