@@ -7,8 +7,12 @@ In the body-fixed frame rotating at the constant spin omega = (0, 0, w):
 with ``d`` an optional disturbance acceleration (e.g. solar radiation pressure).
 The variational equations use the analytic gravity-gradient tensor, so the
 state transition matrix Phi = d(r, v)/d(r0, v0) costs one tensor evaluation per
-right-hand side. Integration is SciPy's DOP853 (8th order, adaptive): a hop costs
-almost nothing but gravity evaluations, and a high order minimises them.
+right-hand side. Integration is DOP853 (8th order, adaptive): a hop costs
+almost nothing but gravity evaluations, and a high order minimises them. For the
+exact, fast and point-mass fields the compiled DOP853 of :mod:`hopopt._propagator`
+runs the whole arc in C (the same algorithm as SciPy's, without ~20 us of Python
+per right-hand side); other fields, callable disturbances, ``t_eval`` and other
+methods use SciPy's ``solve_ivp``.
 """
 
 from __future__ import annotations
@@ -54,6 +58,8 @@ class Trajectory:
     gravity_evaluations : int
         Field points evaluated (equals nfev for a single arc).
     wall_time : float [s]
+    last_step : float or None [s]
+        The integrator's last step (a good first step for a similar arc).
     """
 
     t: np.ndarray
@@ -67,6 +73,7 @@ class Trajectory:
     impact_time: float | None = None
     impact_point: np.ndarray | None = None
     impact_facet: int | None = None
+    last_step: float | None = None
     _sol: Callable | None = field(default=None, repr=False)
 
     def state_at(self, t) -> np.ndarray:
@@ -135,7 +142,7 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
               stop_at_impact: bool = False, t_eval=None, dense: bool = True,
               disturbance: Callable | None = None, method: str = "DOP853",
               impact_spacing: float = 0.5, liftoff_height: float = 0.05,
-              stm_rtol: float = 1e-4) -> Trajectory:
+              stm_rtol: float = 1e-4, engine: str = "auto", first_step: float | None = None) -> Trajectory:
     """Propagate a ballistic arc in the rotating body frame.
 
     Parameters
@@ -162,9 +169,20 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
         :func:`locate_impact`) and truncate the arc there.
     t_eval : (k,) float [s], optional
         Output times instead of the integrator's steps.
-    disturbance : callable (t, r, v) -> (3,) [m/s^2], optional
+    disturbance : callable (t, r, v) -> (3,) [m/s^2] or (3,) float [m/s^2], optional
+        A callable, or a constant acceleration (e.g. solar radiation pressure
+        over a hop), which the compiled integrator handles.
     method : str
-        SciPy ``solve_ivp`` method.
+        ``solve_ivp`` method; "DOP853" runs compiled when the field allows.
+    engine : {"auto", "compiled", "scipy"}
+        ``"auto"``: the compiled DOP853 when the method is DOP853, the field
+        has a compiled kernel (exact, fast with ``on_inside="fast"``, point
+        mass), ``t_eval`` is not given and the disturbance is constant;
+        otherwise SciPy. ``"compiled"`` raises ``ValueError`` when that is not
+        possible.
+    first_step : float [s], optional
+        First step to try (default: SciPy's initial-step selection); a
+        shooting loop passes the previous arc's.
     impact_spacing : float [m]
         Spacing of the samples that search for an impact.
     liftoff_height : float [m]
@@ -177,6 +195,8 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
     (r0,), _ = as_points(r0, "r0")
     (v0,), _ = as_points(v0, "v0")
     tof = positive(tof, "tof", "s")
+    if engine not in ("auto", "compiled", "scipy"):
+        raise ValueError(f"engine={engine!r}: use 'auto', 'compiled' or 'scipy'")
     model = body.gravity
     n0 = getattr(model, "evaluations", 0)
     y0 = np.concatenate([r0, v0])
@@ -194,16 +214,30 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
         rt[6:] = max(float(stm_rtol), float(rtol))
     if atol is None:
         atol = rt * scale
-    rhs = _rhs_factory(model, body.spin_rate, stm, disturbance)
+    atol = np.broadcast_to(np.asarray(atol, dtype=float), y0.shape)
+    dist_const = None
+    if disturbance is not None and not callable(disturbance):
+        (dist_const,), _ = as_points(disturbance, "disturbance")
+        disturbance = _constant(dist_const)
     t0 = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, tof), y0, method=method, rtol=rt, atol=atol,
-                    dense_output=dense or stop_at_impact, t_eval=t_eval)
-    traj = Trajectory(
-        t=sol.t, states=sol.y[:6].T.copy(), stm=sol.y[6:, -1].reshape(6, 6).copy() if stm else None,
-        success=bool(sol.success), message=str(sol.message), nfev=int(sol.nfev),
-        gravity_evaluations=int(getattr(model, "evaluations", n0) - n0),
-        wall_time=0.0, _sol=sol.sol)
-    if stop_at_impact and sol.success:
+    traj = None
+    if engine != "scipy":
+        traj = _propagate_compiled(model, body.spin_rate, y0, tof, rt, atol, stm, dist_const,
+                                   disturbance is None or dist_const is not None, method, t_eval, first_step,
+                                   required=engine == "compiled")
+    if traj is None:
+        rhs = _rhs_factory(model, body.spin_rate, stm, disturbance)
+        sol = solve_ivp(rhs, (0.0, tof), y0, method=method, rtol=rt, atol=atol,
+                        dense_output=dense or stop_at_impact, t_eval=t_eval,
+                        **({} if first_step is None else {"first_step": first_step}))
+        traj = Trajectory(
+            t=sol.t, states=sol.y[:6].T.copy(), stm=sol.y[6:, -1].reshape(6, 6).copy() if stm else None,
+            success=bool(sol.success), message=str(sol.message), nfev=int(sol.nfev),
+            gravity_evaluations=int(getattr(model, "evaluations", n0) - n0),
+            wall_time=0.0, _sol=sol.sol)
+        if len(sol.t) > 1:
+            traj.last_step = float(sol.t[-1] - sol.t[-2])
+    if stop_at_impact and traj.success:
         hit = locate_impact(body, traj, spacing=impact_spacing, liftoff_height=liftoff_height)
         if hit is not None:
             ti, pi, fi = hit
@@ -214,6 +248,42 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
             if stm:
                 log.debug("stop_at_impact: the STM refers to tof, not the impact time")
     traj.wall_time = time.perf_counter() - t0
+    return traj
+
+
+def _constant(d: np.ndarray) -> Callable:
+    def disturbance(t, r, v):
+        return d
+    return disturbance
+
+
+def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, dist_ok, method, t_eval, first_step, required):
+    """The compiled DOP853 arc, or None when it does not apply (then SciPy runs)."""
+    from ._propagator import DenseOutput, compiled_field, propagate_compiled
+
+    field = compiled_field(model) if (method == "DOP853" and t_eval is None and dist_ok) else None
+    if field is None:
+        if required:
+            raise ValueError(f"engine='compiled' needs method='DOP853', no t_eval, a constant disturbance and an "
+                             f"exact, fast (on_inside='fast') or point-mass field; got method={method!r}, "
+                             f"field {getattr(model, 'name', type(model).__name__)!r}: use engine='auto'")
+        return None
+    n0 = getattr(model, "evaluations", 0)
+    rc, msg, y, info, rec = propagate_compiled(field, model, w, y0, tof, rt, atol, dist=dist,
+                                               h0=first_step or 0.0)
+    if rc == 2:  # a point the compiled kernel does not take (non-finite, multipole range): SciPy decides
+        if required:
+            raise ValueError(f"the compiled integrator could not evaluate the field at t = {info[5]:.6g} s; "
+                             "use engine='auto'")
+        log.debug("compiled DOP853: field failed at t = %.6g s, falling back to SciPy", info[5])
+        return None
+    t = np.append(rec[:, 0], info[5]) if len(rec) else np.array([0.0])
+    states = np.vstack([rec[:, 2:8], y[None, :6]]) if len(rec) else y0[None, :6].copy()
+    traj = Trajectory(t=t, states=states, stm=y[6:].reshape(6, 6).copy() if stm else None, success=rc == 0,
+                      message=msg, nfev=int(info[0]), gravity_evaluations=int(model.evaluations - n0), wall_time=0.0,
+                      _sol=DenseOutput(field, model, w, None if dist is None else np.asarray(dist, float), rec)
+                      if len(rec) else None)
+    traj.last_step = float(info[4])
     return traj
 
 

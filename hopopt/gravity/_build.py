@@ -46,19 +46,19 @@ def _compiler() -> str | None:
     return None
 
 
-def _key(cc: str, flags: list[str], sources: tuple[str, ...]) -> str:
+def _key(cc: str, flags: list[str], sources: tuple[str, ...], directory: Path = _HERE) -> str:
     h = hashlib.sha256()
     for name in sources:
-        h.update((_HERE / name).read_bytes())
+        h.update((directory / name).read_bytes())
     h.update(" ".join([cc, *flags, platform.machine(), platform.node(), sys.platform]).encode())
     return h.hexdigest()[:16]
 
 
-def _compile(cc: str, flags: list[str], source: str, target: Path) -> bool:
+def _compile(cc: str, flags: list[str], source: str, target: Path, directory: Path = _HERE) -> bool:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [cc, *flags, "-fPIC", "-shared", "-o", str(out), str(_HERE / source), "-lm"]
+        cmd = [cc, *flags, "-fPIC", "-shared", "-o", str(out), str(directory / source), "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             log.debug("compile failed (%s): %s", " ".join(cmd), res.stderr.strip())
@@ -85,8 +85,10 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
-def load_library(stem: str, sources: tuple[str, ...]) -> ctypes.CDLL | None:
+def load_library(stem: str, sources: tuple[str, ...], directory: Path | None = None) -> ctypes.CDLL | None:
     """Compile ``sources[0]`` (which may include the other ``sources``) into a cached shared library.
+
+    ``directory`` holds the sources (default: this package, ``hopopt/gravity``).
 
     Returns the loaded library, or ``None`` when there is no working C compiler
     or ``HOPOPT_NO_COMPILE=1`` is set. Callers bind the argument types.
@@ -96,11 +98,12 @@ def load_library(stem: str, sources: tuple[str, ...]) -> ctypes.CDLL | None:
     cc = _compiler()
     if cc is None:
         return None
+    directory = _HERE if directory is None else Path(directory)
     for flags in _FLAG_SETS:
-        target = cache_dir() / f"{stem}-{_key(cc, flags, sources)}.so"
+        target = cache_dir() / f"{stem}-{_key(cc, flags, sources, directory)}.so"
         if not target.exists():
             log.info("compiling %s with %s %s", sources[0], cc, " ".join(flags))
-            if not _compile(cc, flags, sources[0], target):
+            if not _compile(cc, flags, sources[0], target, directory):
                 continue
         try:
             return ctypes.CDLL(str(target))

@@ -1,0 +1,321 @@
+/* Compiled DOP853 propagator for ballistic arcs in the rotating body frame (see _propagator.py).
+ *
+ * The same algorithm as SciPy's solve_ivp(method="DOP853") -- Hairer's 8(5,3) pair, the same
+ * error norm, step-size control and initial step -- with the right-hand side of Eq. 1 and the
+ * variational equations in C and the gravity field called through a function pointer, so a
+ * step costs 12 field evaluations and nothing else (SciPy spends ~15-30 us of Python per
+ * right-hand side, as much as the fast field itself).
+ *
+ *   r' = v,  v' = g(r) - 2 w x v - w x (w x r) + d,   w = (0, 0, w), d constant,
+ *   Phi' = [[0, I], [T + W, C]] Phi,  W = diag(w^2, w^2, 0),  C = [[0, 2w, 0], [-2w, 0, 0], [0, 0, 0]].
+ *
+ * Accepted steps can be recorded (start time, step, states and the 13 stages of the state
+ * part); hopopt_dop853_dense then adds the three extra stages of DOP853's 7th-order dense
+ * output (state only, no tensor) and returns the interpolant coefficients, as SciPy does.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+int hopopt_dop853_abi_version(void) { return 1; }
+
+/* ---------------------------------------------------------------- coefficients (from SciPy) */
+/* generated from scipy.integrate._ivp.dop853_coefficients (the system is autonomous: no C) */
+static const double DP_A[16][16] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.05260015195876773, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.0197250569845379, 0.0591751709536137, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.02958758547680685, 0.0, 0.08876275643042054, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.2413651341592667, 0.0, -0.8845494793282861, 0.924834003261792, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.037037037037037035, 0.0, 0.0, 0.17082860872947386, 0.12546768756682242, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.037109375, 0.0, 0.0, 0.17025221101954405, 0.06021653898045596, -0.017578125, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.03709200011850479, 0.0, 0.0, 0.17038392571223998, 0.10726203044637328, -0.015319437748624402, 0.008273789163814023, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.6241109587160757, 0.0, 0.0, -3.3608926294469414, -0.868219346841726, 27.59209969944671, 20.154067550477894, -43.48988418106996, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.47766253643826434, 0.0, 0.0, -2.4881146199716677, -0.590290826836843, 21.230051448181193, 15.279233632882423, -33.28821096898486, -0.020331201708508627, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {-0.9371424300859873, 0.0, 0.0, 5.186372428844064, 1.0914373489967295, -8.149787010746927, -18.52006565999696, 22.739487099350505, 2.4936055526796523, -3.0467644718982196, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {2.273310147516538, 0.0, 0.0, -10.53449546673725, -2.0008720582248625, -17.9589318631188, 27.94888452941996, -2.8589982771350235, -8.87285693353063, 12.360567175794303, 0.6433927460157636, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.054293734116568765, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, 0.3111643669578199, -0.1521609496625161, 0.20136540080403034, 0.04471061572777259, 0.0, 0.0, 0.0, 0.0},
+    {0.056167502283047954, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25350021021662483, -0.2462390374708025, -0.12419142326381637, 0.15329179827876568, 0.00820105229563469, 0.007567897660545699, -0.008298, 0.0, 0.0, 0.0},
+    {0.03183464816350214, 0.0, 0.0, 0.0, 0.0, 0.028300909672366776, 0.053541988307438566, -0.05492374857139099, 0.0, 0.0, -0.00010834732869724932, 0.0003825710908356584, -0.00034046500868740456, 0.1413124436746325, 0.0, 0.0},
+    {-0.42889630158379194, 0.0, 0.0, 0.0, 0.0, -4.697621415361164, 7.683421196062599, 4.06898981839711, 0.3567271874552811, 0.0, 0.0, 0.0, -0.0013990241651590145, 2.9475147891527724, -9.15095847217987, 0.0},
+};
+static const double DP_B[12] = {0.054293734116568765, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, 0.3111643669578199, -0.1521609496625161, 0.20136540080403034, 0.04471061572777259};
+static const double DP_E3[13] = {-0.18980075407240762, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, -0.4226823213237919, -0.1521609496625161, 0.20136540080403034, 0.02265179219836082, 0.0};
+static const double DP_E5[13] = {0.01312004499419488, 0.0, 0.0, 0.0, 0.0, -1.2251564463762044, -0.4957589496572502, 1.6643771824549864, -0.35032884874997366, 0.3341791187130175, 0.08192320648511571, -0.022355307863886294, 0.0};
+static const double DP_D[4][16] = {
+    {-8.428938276109013, 0.0, 0.0, 0.0, 0.0, 0.5667149535193777, -3.0689499459498917, 2.38466765651207, 2.117034582445028, -0.871391583777973, 2.2404374302607883, 0.6315787787694688, -0.08899033645133331, 18.148505520854727, -9.194632392478356, -4.436036387594894},
+    {10.427508642579134, 0.0, 0.0, 0.0, 0.0, 242.28349177525817, 165.20045171727028, -374.5467547226902, -22.113666853125306, 7.733432668472264, -30.674084731089398, -9.332130526430229, 15.697238121770845, -31.139403219565178, -9.35292435884448, 35.81684148639408},
+    {19.985053242002433, 0.0, 0.0, 0.0, 0.0, -387.0373087493518, -189.17813819516758, 527.8081592054236, -11.57390253995963, 6.8812326946963, -1.0006050966910838, 0.7777137798053443, -2.778205752353508, -60.19669523126412, 84.32040550667716, 11.99229113618279},
+    {-25.69393346270375, 0.0, 0.0, 0.0, 0.0, -154.18974869023643, -231.5293791760455, 357.6391179106141, 93.40532418362432, -37.45832313645163, 104.0996495089623, 29.8402934266605, -43.53345659001114, 96.32455395918828, -39.17726167561544, -149.72683625798564},
+};
+
+/* ---------------------------------------------------------------- fields */
+/* A field: g (3) and, when want_t, the gradient tensor T (9, row-major) at r.
+ * Returns 0, or nonzero when r cannot be evaluated (non-finite, outside the kernel's range). */
+typedef int (*hopopt_field_fn)(const void *ctx, const double *r, int want_t, double *g, double *T);
+
+typedef struct { double gm, c[3]; } pm_ctx;
+
+int hopopt_field_pointmass(const void *vctx, const double *r, int want_t, double *g, double *T)
+{
+    const pm_ctx *c = (const pm_ctx *)vctx;
+    const double d[3] = {r[0] - c->c[0], r[1] - c->c[1], r[2] - c->c[2]};
+    const double r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    if (!(r2 > 0) || !isfinite(r2)) return 1;
+    const double rn = sqrt(r2), i3 = 1.0 / (r2 * rn), i5 = i3 / r2;
+    for (int i = 0; i < 3; ++i) g[i] = -c->gm * d[i] * i3;
+    if (want_t)
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) T[3 * i + j] = c->gm * (3.0 * d[i] * d[j] * i5 - (i == j ? i3 : 0.0));
+    return 0;
+}
+
+/* the fast field's hopopt_fast_eval (gravity/_fast.c), called for one point without threads */
+typedef int64_t (*fast_eval_fn)(int64_t, const double *, int64_t, const double *, const double *, double, int, int,
+                                double, const double *, int, double *, int64_t *);
+typedef struct {
+    fast_eval_fn fn;
+    int64_t nnode;
+    const double *nodes, *facets;
+    double theta;
+    int64_t order;
+    double grho;
+    const double *ctl;
+    int64_t *stats;
+} fast_ctx;
+
+int hopopt_field_fast(const void *vctx, const double *r, int want_t, double *g, double *T)
+{
+    const fast_ctx *c = (const fast_ctx *)vctx;
+    double out[15];
+    if (c->fn(1, r, c->nnode, c->nodes, c->facets, c->theta, (int)c->order, want_t, c->grho, c->ctl, 1, out,
+              c->stats) < 0)
+        return 1;
+    g[0] = out[1]; g[1] = out[2]; g[2] = out[3];
+    if (want_t) memcpy(T, out + 4, 9 * sizeof(double));
+    return 0;
+}
+
+/* the exact field's hopopt_poly_eval (gravity/_polyhedral.c) */
+typedef int (*poly_eval_fn)(int64_t, const double *, const uint8_t *, int64_t, const double *, int64_t,
+                            const int64_t *, const double *, const double *, int64_t, const int64_t *,
+                            const double *, double, int, int, double *);
+typedef struct {
+    poly_eval_fn fn;
+    int64_t nv;
+    const double *V;
+    int64_t ne;
+    const int64_t *E;
+    const double *D, *L;
+    int64_t nf;
+    const int64_t *F;
+    const double *N;
+    double grho;
+    int64_t threads;
+    double r_ld, r_far; /* long double beyond r_ld; beyond r_far the caller's multipole applies: refuse */
+} poly_ctx;
+
+int hopopt_field_exact(const void *vctx, const double *r, int want_t, double *g, double *T)
+{
+    const poly_ctx *c = (const poly_ctx *)vctx;
+    const double rn = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+    if (!isfinite(rn) || rn > c->r_far) return 1;
+    const uint8_t ld = rn > c->r_ld;
+    double out[11];
+    if (c->fn(1, r, ld ? &ld : NULL, c->nv, c->V, c->ne, c->E, c->D, c->L, c->nf, c->F, c->N, c->grho, want_t,
+              (int)c->threads, out) != 0)
+        return 2;
+    g[0] = out[1]; g[1] = out[2]; g[2] = out[3];
+    if (want_t) {
+        T[0] = out[4]; T[1] = out[5]; T[2] = out[6];
+        T[3] = out[5]; T[4] = out[7]; T[5] = out[8];
+        T[6] = out[6]; T[7] = out[8]; T[8] = out[9];
+    }
+    return 0;
+}
+
+/* ---------------------------------------------------------------- right-hand side */
+typedef struct {
+    hopopt_field_fn field;
+    const void *ctx;
+    double w, w2, d[3];
+    int n; /* 6, or 42 with the STM */
+    int64_t nfev;
+} sys_t;
+
+/* f = y' for the first `n` components (n = 6: state only). Returns nonzero if the field fails. */
+static int rhs(sys_t *s, const double *y, double *f, int n)
+{
+    double g[3], T[9];
+    const int want_t = n > 6;
+    if (s->field(s->ctx, y, want_t, g, T)) return 1;
+    s->nfev++;
+    const double w = s->w, w2 = s->w2;
+    f[0] = y[3]; f[1] = y[4]; f[2] = y[5];
+    f[3] = g[0] + 2.0 * w * y[4] + w2 * y[0] + s->d[0];
+    f[4] = g[1] - 2.0 * w * y[3] + w2 * y[1] + s->d[1];
+    f[5] = g[2] + s->d[2];
+    if (!(isfinite(f[3]) && isfinite(f[4]) && isfinite(f[5]))) return 1;
+    if (want_t) {
+        const double *P = y + 6;
+        double *dP = f + 6;
+        memcpy(dP, P + 18, 18 * sizeof(double)); /* d/dt (dr/dx0) = dv/dx0 */
+        const double A[9] = {T[0] + w2, T[1], T[2], T[3], T[4] + w2, T[5], T[6], T[7], T[8]};
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 6; ++j)
+                dP[18 + 6 * i + j] = A[3 * i] * P[j] + A[3 * i + 1] * P[6 + j] + A[3 * i + 2] * P[12 + j];
+        for (int j = 0; j < 6; ++j) {
+            dP[18 + j] += 2.0 * w * P[24 + j];
+            dP[24 + j] -= 2.0 * w * P[18 + j];
+        }
+    }
+    return 0;
+}
+
+static double rms(const double *x, const double *scale, int n)
+{
+    double s = 0;
+    for (int i = 0; i < n; ++i) { const double q = x[i] / scale[i]; s += q * q; }
+    return sqrt(s / n);
+}
+
+#define NMAX 42
+#define REC 92 /* t_old, h, y_old (6), y_new (6), K (13 x 6) */
+
+enum { OK = 0, STEP_TOO_SMALL = 1, FIELD_FAILED = 2, TOO_MANY_EVALS = 3, RECORD_FULL = 4 };
+
+/* Integrate y (n = 6 or 42 components; in: y(0), out: y(tof)) over [0, tof] (tof > 0).
+ * rtol, atol: (n,) tolerances; h0 > 0: first step to try (else SciPy's selection).
+ * rec: cap records of REC doubles (cap 0: none).  info: nfev, accepted, rejected, records, last step.
+ * Returns one of the status codes above. */
+int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double *dist, int n, double *y,
+                  double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev, int64_t cap,
+                  double *rec, double *info)
+{
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, n, 0};
+    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
+    double K[13][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX], err5[NMAX], err3[NMAX];
+    int64_t nacc = 0, nrej = 0, nrec = 0;
+    int status = OK;
+    double t = 0.0, h_abs;
+    if (rhs(&s, y, K[0], n)) { status = FIELD_FAILED; goto done; }
+    if (h0 > 0) {
+        h_abs = h0 < tof ? h0 : tof;
+    } else { /* scipy.integrate._ivp.common.select_initial_step, order 7 */
+        for (int i = 0; i < n; ++i) scale[i] = atol[i] + fabs(y[i]) * rtol[i];
+        const double d0 = rms(y, scale, n), d1 = rms(K[0], scale, n);
+        double hh = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+        if (hh > tof) hh = tof;
+        for (int i = 0; i < n; ++i) tmp[i] = y[i] + hh * K[0][i];
+        if (rhs(&s, tmp, K[1], n)) { status = FIELD_FAILED; goto done; }
+        for (int i = 0; i < n; ++i) err5[i] = K[1][i] - K[0][i];
+        const double d2 = rms(err5, scale, n) / hh;
+        const double dm = d1 > d2 ? d1 : d2;
+        double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, hh * 1e-3) : pow(0.01 / dm, 1.0 / 8.0);
+        h_abs = fmin(fmin(100 * hh, h1), tof);
+    }
+    while (t < tof) {
+        const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
+        int accepted = 0, step_rejected = 0;
+        double h = 0, t_new = 0;
+        while (!accepted) {
+            if (h_abs < min_step) { status = STEP_TOO_SMALL; goto done; }
+            if (s.nfev >= max_nfev) { status = TOO_MANY_EVALS; goto done; }
+            h = h_abs;
+            t_new = t + h;
+            if (t_new - tof > 0) { t_new = tof; h = t_new - t; h_abs = fabs(h); }
+            /* stages 2..12 */
+            for (int st = 1; st < 12; ++st) {
+                for (int i = 0; i < n; ++i) {
+                    double a = 0;
+                    for (int j = 0; j < st; ++j) a += DP_A[st][j] * K[j][i];
+                    tmp[i] = y[i] + h * a;
+                }
+                if (rhs(&s, tmp, K[st], n)) { status = FIELD_FAILED; goto done; }
+            }
+            for (int i = 0; i < n; ++i) {
+                double b = 0;
+                for (int j = 0; j < 12; ++j) b += DP_B[j] * K[j][i];
+                yn[i] = y[i] + h * b;
+            }
+            if (rhs(&s, yn, K[12], n)) { status = FIELD_FAILED; goto done; }
+            for (int i = 0; i < n; ++i) {
+                scale[i] = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
+                double e5 = 0, e3 = 0;
+                for (int j = 0; j < 13; ++j) { e5 += DP_E5[j] * K[j][i]; e3 += DP_E3[j] * K[j][i]; }
+                err5[i] = e5 / scale[i];
+                err3[i] = e3 / scale[i];
+            }
+            double n5 = 0, n3 = 0;
+            for (int i = 0; i < n; ++i) { n5 += err5[i] * err5[i]; n3 += err3[i] * err3[i]; }
+            double err = 0.0;
+            if (n5 != 0 || n3 != 0) err = h * n5 / sqrt((n5 + 0.01 * n3) * n);
+            if (err < 1.0) {
+                double factor = err == 0.0 ? 10.0 : fmin(10.0, 0.9 * pow(err, -1.0 / 8.0));
+                if (step_rejected) factor = fmin(1.0, factor);
+                h_abs *= factor;
+                accepted = 1;
+            } else {
+                h_abs *= fmax(0.2, 0.9 * pow(err, -1.0 / 8.0));
+                step_rejected = 1;
+                ++nrej;
+            }
+        }
+        if (cap > 0) {
+            if (nrec >= cap) { status = RECORD_FULL; goto done; }
+            double *R = rec + (int64_t)REC * nrec;
+            R[0] = t; R[1] = h;
+            for (int i = 0; i < 6; ++i) { R[2 + i] = y[i]; R[8 + i] = yn[i]; }
+            for (int j = 0; j < 13; ++j)
+                for (int i = 0; i < 6; ++i) R[14 + 6 * j + i] = K[j][i];
+            ++nrec;
+        }
+        ++nacc;
+        t = t_new;
+        memcpy(y, yn, (size_t)n * sizeof(double));
+        memcpy(K[0], K[12], (size_t)n * sizeof(double)); /* FSAL */
+        info[4] = h;
+    }
+done:
+    info[0] = (double)s.nfev; info[1] = (double)nacc; info[2] = (double)nrej; info[3] = (double)nrec;
+    info[5] = t;
+    return status;
+}
+
+/* Dense output of recorded steps: F (nrec x 7 x 6), SciPy's Dop853DenseOutput coefficients. */
+int hopopt_dop853_dense(hopopt_field_fn field, const void *ctx, double w, const double *dist, int64_t nrec,
+                        const double *rec, double *F, double *info)
+{
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, 6, 0};
+    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
+    int status = OK;
+    for (int64_t k = 0; k < nrec; ++k) {
+        const double *R = rec + (int64_t)REC * k;
+        const double h = R[1], *y0 = R + 2, *y1 = R + 8;
+        double K[16][6], tmp[6];
+        for (int j = 0; j < 13; ++j) memcpy(K[j], R + 14 + 6 * j, 6 * sizeof(double));
+        for (int st = 13; st < 16; ++st) {
+            for (int i = 0; i < 6; ++i) {
+                double a = 0;
+                for (int j = 0; j < st; ++j) a += DP_A[st][j] * K[j][i];
+                tmp[i] = y0[i] + h * a;
+            }
+            if (rhs(&s, tmp, K[st], 6)) { status = FIELD_FAILED; goto done; }
+        }
+        double *Fk = F + 42 * k;
+        for (int i = 0; i < 6; ++i) {
+            const double dy = y1[i] - y0[i];
+            Fk[i] = dy;
+            Fk[6 + i] = h * K[0][i] - dy;
+            Fk[12 + i] = 2.0 * dy - h * (K[12][i] + K[0][i]);
+            for (int m = 0; m < 4; ++m) {
+                double a = 0;
+                for (int j = 0; j < 16; ++j) a += DP_D[m][j] * K[j][i];
+                Fk[18 + 6 * m + i] = h * a;
+            }
+        }
+    }
+done:
+    info[0] = (double)s.nfev;
+    return status;
+}

@@ -1,0 +1,203 @@
+"""Compiled DOP853 propagation (``_dop853.c``): the hop solver's inner loop without Python per step.
+
+SciPy's ``solve_ivp`` spends ~15-30 us of Python on every right-hand side,
+as much as one evaluation of the fast field, so on the fast field most of a
+hop's time was interpreter overhead. ``_dop853.c`` runs the same DOP853
+algorithm as SciPy (same coefficients, error norm, step control and initial
+step: the two agree to round-off, see ``tests/test_propagator.py``) with the
+rotating-frame equations and the variational equations in C, and calls the
+gravity kernels through function pointers: the exact polyhedral kernel, the
+fast Barnes-Hut kernel and the point mass. Other fields (and callable
+disturbances) use the SciPy path in :func:`hopopt.dynamics.propagate`.
+
+Accepted steps are recorded; DOP853's 7th-order dense output is built from
+them on first use (three extra state-only evaluations per step), so shooting
+iterations that never look inside the arc never pay for it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import weakref
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from . import _config
+from .gravity._build import load_library
+
+log = logging.getLogger(__name__)
+
+_REC = 92  # doubles per recorded step: t_old, h, y_old (6), y_new (6), K (13 x 6)
+_STATUS = {
+    1: "step size fell below the round-off limit",
+    2: "the gravity field could not be evaluated",
+    3: "too many gravity evaluations",
+}
+_c_double_p = ctypes.POINTER(ctypes.c_double)
+
+
+@lru_cache(maxsize=1)
+def _load():
+    lib = load_library("dop853", ("_dop853.c",), Path(__file__).resolve().parent)
+    if lib is None:
+        return None
+    vp, i64, dbl, cint = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
+    f = lib.hopopt_dop853
+    f.restype = cint
+    f.argtypes = [vp, vp, dbl, vp, cint, vp, dbl, vp, vp, dbl, i64, i64, vp, vp]
+    d = lib.hopopt_dop853_dense
+    d.restype = cint
+    d.argtypes = [vp, vp, dbl, vp, i64, vp, vp, vp]
+    return lib
+
+
+class _PointMassCtx(ctypes.Structure):
+    _fields_ = [("gm", ctypes.c_double), ("c", ctypes.c_double * 3)]
+
+
+class _FastCtx(ctypes.Structure):
+    _fields_ = [("fn", ctypes.c_void_p), ("nnode", ctypes.c_int64), ("nodes", ctypes.c_void_p),
+                ("facets", ctypes.c_void_p), ("theta", ctypes.c_double), ("order", ctypes.c_int64),
+                ("grho", ctypes.c_double), ("ctl", ctypes.c_void_p), ("stats", ctypes.c_void_p)]
+
+
+class _PolyCtx(ctypes.Structure):
+    _fields_ = [("fn", ctypes.c_void_p), ("nv", ctypes.c_int64), ("V", ctypes.c_void_p), ("ne", ctypes.c_int64),
+                ("E", ctypes.c_void_p), ("D", ctypes.c_void_p), ("L", ctypes.c_void_p), ("nf", ctypes.c_int64),
+                ("F", ctypes.c_void_p), ("N", ctypes.c_void_p), ("grho", ctypes.c_double),
+                ("threads", ctypes.c_int64), ("r_ld", ctypes.c_double), ("r_far", ctypes.c_double)]
+
+
+class _Field:
+    """A compiled field: kernel address and its context (kept alive with the model's arrays)."""
+
+    def __init__(self, fn: int, ctx: ctypes.Structure, keep=()):
+        self.fn, self.ctx, self._keep = fn, ctx, keep
+        self.ctx_p = ctypes.addressof(ctx)
+
+
+_FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _addr(lib, name: str) -> int:
+    return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+
+
+def compiled_field(model) -> _Field | None:
+    """The compiled form of a gravity model, or ``None`` when it has none (SciPy path)."""
+    lib = _load()
+    if lib is None:
+        return None
+    try:
+        hit = _FIELDS.get(model)
+    except TypeError:  # pragma: no cover - unhashable model
+        return None
+    if hit is not None and hit[0] == _signature(model):
+        return hit[1]
+    field = _build_field(lib, model)
+    if field is not None:
+        _FIELDS[model] = (_signature(model), field)
+    return field
+
+
+def _signature(model) -> tuple:
+    # parameters that the context copies by value: a change rebuilds it
+    return tuple(getattr(model, k, None) for k in ("theta", "order", "threads", "gm", "on_inside", "_p_nodes"))
+
+
+def _build_field(lib, model) -> _Field | None:
+    from .gravity.fast import FastGravity
+    from .gravity.pointmass import PointMassGravity
+    from .gravity.polyhedral import PolyhedralGravity
+
+    if type(model) is PointMassGravity:
+        ctx = _PointMassCtx(model.gm, (ctypes.c_double * 3)(*np.asarray(model.center, float)))
+        return _Field(_addr(lib, "hopopt_field_pointmass"), ctx)
+    if type(model) is FastGravity:
+        if model.on_inside != "fast":  # the fallback to the exact field lives in Python
+            return None
+        ctx = _FastCtx(_addr(model._lib, "hopopt_fast_eval"), model.n_nodes, model._p_nodes, model._p_facets,
+                       model.theta, model.order, model.grho, model._p_ctl, model._p_stats)
+        return _Field(_addr(lib, "hopopt_field_fast"), ctx)
+    if type(model) is PolyhedralGravity:
+        if model._lib is None:
+            return None
+        fn_, mesh = model._c_call
+        nt = model.threads if model.threads > 0 else 1
+        ctx = _PolyCtx(_addr(model._lib, "hopopt_poly_eval"), *mesh, model.grho, nt,
+                       _config.GRAVITY_LONG_DOUBLE_FACTOR * model.radius,
+                       _config.GRAVITY_MULTIPOLE_FACTOR * model.radius)
+        return _Field(_addr(lib, "hopopt_field_exact"), ctx, keep=(model._c_arrays,))
+    return None
+
+
+class DenseOutput:
+    """DOP853's 7th-order interpolant over recorded steps, built on first call.
+
+    Calling it with times (k,) [s] returns (6, k) states (SciPy's ``OdeSolution`` layout).
+    """
+
+    def __init__(self, field: _Field, model, w: float, dist, rec: np.ndarray):
+        self._field, self._model, self._w, self.rec = field, model, w, rec
+        self._dist = None if dist is None else np.ascontiguousarray(dist, dtype=float)
+        self._F = None
+        self.t_old = rec[:, 0]
+        self.h = rec[:, 1]
+
+    def _coefficients(self) -> np.ndarray:
+        if self._F is None:
+            F = np.empty((len(self.rec), 7, 6))
+            info = np.zeros(1)
+            rc = _load().hopopt_dop853_dense(self._field.fn, self._field.ctx_p, self._w,
+                                             None if self._dist is None else self._dist.ctypes.data,
+                                             len(self.rec), self.rec.ctypes.data, F.ctypes.data, info.ctypes.data)
+            self._model.evaluations = getattr(self._model, "evaluations", 0) + int(info[0])
+            if rc != 0:
+                raise RuntimeError(f"dense output failed: {_STATUS.get(rc, rc)}")
+            self._F = F
+        return self._F
+
+    def __call__(self, t):
+        F = self._coefficients()
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.t_old, tt, side="right") - 1, 0, len(self.t_old) - 1)
+        x = ((tt - self.t_old[k]) / self.h[k])[:, None]
+        Fk = F[k]
+        y = np.zeros((len(tt), 6))
+        for i in range(7):
+            y += Fk[:, 6 - i]
+            y *= x if i % 2 == 0 else 1 - x
+        y += self.rec[k, 2:8]
+        return y[0] if np.ndim(t) == 0 else y.T
+
+
+def propagate_compiled(field: _Field, model, w: float, y0: np.ndarray, tof: float, rtol: np.ndarray,
+                       atol: np.ndarray, *, dist=None, h0: float = 0.0, max_nfev: int = 2_000_000,
+                       cap: int = 256):
+    """Run ``_dop853.c``; returns (status, message, y(tof), info, records (nrec, 92)).
+
+    ``info``: nfev, accepted steps, rejected steps, records, last step [s], final time [s].
+    ``status`` 0 is success; 2 (field failed) asks the caller to use the SciPy path.
+    """
+    lib = _load()
+    n = len(y0)
+    dist_arr = None if dist is None else np.ascontiguousarray(dist, dtype=float)
+    rtol = np.ascontiguousarray(rtol, dtype=float)
+    atol = np.ascontiguousarray(atol, dtype=float)
+    while True:
+        y = np.array(y0, dtype=float)
+        rec = np.empty((cap, _REC))
+        info = np.zeros(6)
+        rc = lib.hopopt_dop853(field.fn, field.ctx_p, w, None if dist_arr is None else dist_arr.ctypes.data, n,
+                               y.ctypes.data, float(tof), rtol.ctypes.data, atol.ctypes.data, float(h0),
+                               int(max_nfev), cap, rec.ctypes.data, info.ctypes.data)
+        model.evaluations = getattr(model, "evaluations", 0) + int(info[0])
+        if rc != 4:
+            break
+        cap *= 8  # record buffer full: integrate again with room for more steps
+    nrec = int(info[3])
+    msg = "reached the end of the integration interval" if rc == 0 else _STATUS.get(rc, str(rc))
+    return rc, msg, y, info, rec[:nrec]
