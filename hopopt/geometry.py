@@ -4,8 +4,9 @@ trimesh's closest-point query is exact but costs about a millisecond per point
 on a 49k-facet model; trajectories need thousands of heights. :class:`SurfaceQuery`
 uses a KD-tree of facet centroids and exact point-triangle distances to the k
 nearest candidates, widening the search until the answer is provably exact:
-the closest facet's centroid lies within (best distance + largest facet
-circumradius about its centroid) of the point.
+the closest facet has a search point (its centroid, or sub-facet centroids for
+the largest 10 % of facets) within (best distance + the largest search radius)
+of the point.
 """
 
 from __future__ import annotations
@@ -71,23 +72,42 @@ class SurfaceQuery:
         self.mesh = mesh
         self.tri = np.asarray(mesh.triangles)
         self.centroids = self.tri.mean(axis=1)
-        self.circum = float(np.linalg.norm(self.tri - self.centroids[:, None, :], axis=2).max())
         self.tree = cKDTree(self.centroids)
         self.normals = np.asarray(mesh.face_normals)
-        self.k = int(min(k, len(self.tri)))
+        # Search points: the centroid of each facet, or for facets much larger than typical the
+        # centroids of an m x m subdivision, so that every point of every facet lies within
+        # `circum` of a search point of that facet (a bound set by typical, not the largest, facets).
+        rho = np.linalg.norm(self.tri - self.centroids[:, None, :], axis=2).max(axis=1)
+        target = float(np.percentile(rho, 90)) if len(rho) else 0.0
+        m = np.maximum(1, np.ceil(rho / max(target, 1e-300))).astype(np.int64) if target > 0 else np.ones(len(rho), int)
+        pts, owner = [self.centroids[m == 1]], [np.flatnonzero(m == 1)]
+        for mm in np.unique(m[m > 1]):
+            f = np.flatnonzero(m == mm)
+            bary = np.array([(i + 1 / 3, j + 1 / 3) for i in range(mm) for j in range(mm - i)]
+                            + [(i + 2 / 3, j + 2 / 3) for i in range(mm) for j in range(mm - i - 1)]) / mm
+            a, b, c = self.tri[f, 0], self.tri[f, 1], self.tri[f, 2]
+            pts.append((a[:, None] + (b - a)[:, None] * bary[None, :, :1] + (c - a)[:, None] * bary[None, :, 1:])
+                       .reshape(-1, 3))
+            owner.append(np.repeat(f, len(bary)))
+        self._spts = np.concatenate(pts) if pts else np.zeros((0, 3))
+        self._owner = np.concatenate(owner).astype(np.int64) if owner else np.zeros(0, np.int64)
+        self._stree = cKDTree(self._spts)
+        self.circum = float((rho / m).max()) if len(rho) else 0.0
+        self.k = int(min(k, len(self._spts)))
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points (m, 3), distances (m,) [m] and facet indices (m,)."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
         m = len(p)
-        dc, idx = self.tree.query(p, k=self.k)
-        idx = idx.reshape(m, self.k)
+        dc, idx = self._stree.query(p, k=self.k)
+        idx = self._owner[idx.reshape(m, self.k)]
         dc = dc.reshape(m, self.k)
         best_pt, best_d, best_f = self._best(p, idx)
-        # exactness: any facet closer than best_d has its centroid within best_d + circum
+        # exactness: any facet closer than best_d has a search point within best_d + circum
         todo = np.nonzero(dc[:, -1] < best_d + self.circum)[0]
         for i in todo:
-            cand = np.asarray(self.tree.query_ball_point(p[i], best_d[i] + self.circum), dtype=np.int64)
+            cand = np.unique(self._owner[np.asarray(self._stree.query_ball_point(p[i], best_d[i] + self.circum),
+                                                    dtype=np.int64)])
             if len(cand) == 0:
                 continue
             q, d, f = self._best(p[i:i + 1], cand[None, :])
@@ -121,6 +141,56 @@ class SurfaceQuery:
         if ambiguous.any():
             inside[ambiguous] = self.mesh.contains(p[ambiguous])
         return np.where(inside, -d, d), f
+
+
+def _distance_bounds(query: SurfaceQuery, p: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Upper and lower bounds (m,) [m] on the distance from points (m, 3) to the surface."""
+    k = min(k, len(query._spts))
+    dc, idx = query._stree.query(p, k=k)
+    dc, idx = dc.reshape(len(p), k), query._owner[idx.reshape(len(p), k)]
+    _, ub, _ = query._best(p, idx)
+    # facets beyond the k candidates have centroids at least dc[:, -1] away
+    return ub, np.maximum(np.minimum(ub, dc[:, -1] - query.circum), 0.0)
+
+
+def min_signed_height(query: SurfaceQuery, points: np.ndarray) -> tuple[float, int]:
+    """Lowest signed height [m] over ``points`` (m, 3) and the index of the point that has it.
+
+    Exact like :meth:`SurfaceQuery.signed_height`, but the exact closest-point
+    search (slow for points far above the surface, where the candidate ball
+    holds thousands of facets) runs only for points that can still be the
+    minimum: each point's distance lies between min(upper bound, distance of its
+    k-th nearest centroid minus the largest facet circumradius) and its distance
+    to the best of its ``k`` nearest-centroid facets (upper bound); points are resolved in order of
+    their upper bounds until no lower bound can beat the best. Inside/outside
+    comes from the mesh's ray test.
+    """
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    ub, lb = _distance_bounds(query, p, query.k)
+    # a second, wider vectorised round for the points that could be the minimum
+    again = np.flatnonzero(lb < ub.min())
+    kk = min(8 * query.k, len(query._spts))
+    if len(again) and kk > query.k:
+        ub[again], lb[again] = _distance_bounds(query, p[again], kk)
+    inside = np.asarray(query.mesh.contains(p), dtype=bool)
+    if inside.any():  # the deepest inside point: the largest distance among inside points
+        ii = np.flatnonzero(inside)
+        best, arg = -np.inf, -1
+        for i in ii[np.argsort(-lb[ii])]:
+            if ub[i] <= best:
+                continue
+            d = float(query.closest(p[i:i + 1])[1][0])
+            if d > best:
+                best, arg = d, int(i)
+        return -best, arg
+    best, arg = np.inf, -1
+    for i in np.argsort(ub):
+        if lb[i] >= best:
+            continue
+        d = float(query.closest(p[i:i + 1])[1][0])
+        if d < best:
+            best, arg = d, int(i)
+    return best, arg
 
 
 def local_normals(query: SurfaceQuery, points: np.ndarray, radius: float) -> np.ndarray:
