@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._validate import as_points, positive
-from .dynamics import RTOL, Trajectory, propagate, sample_arc
-from .geometry import local_normals
+from .dynamics import Trajectory, propagate, sample_arc
+from .geometry import local_normals, min_signed_height
 
 log = logging.getLogger(__name__)
 
@@ -27,6 +27,17 @@ MAX_CONE_ANGLE = np.deg2rad(45.0)
 #: propagation tolerance of Newton iterations while the miss exceeds COARSE_SWITCH [m]
 COARSE_RTOL = 1e-7
 COARSE_SWITCH = 1.0
+
+
+def fine_rtol(tol: float) -> float:
+    """Propagation tolerance for a hop solved to ``tol`` [m]: 1e-6 per metre of ``tol``, in [1e-12, 1e-8].
+
+    Measured on the Figure 2 hops (full Gaskell Itokawa, 1 h): the arrival point
+    moves by 3e-5 m between rtol 1e-9 and 1e-11, 8e-5 m at 1e-8 and 5e-4 m at
+    1e-7 (the field's facet-scale roughness near launch and landing keeps DOP853
+    below its nominal order), so 1e-9 leaves the default 1 mm tolerance a 30x margin.
+    """
+    return float(np.clip(1e-6 * tol, 1e-12, 1e-8))
 
 
 class HopError(RuntimeError):
@@ -179,13 +190,13 @@ def arc_clearance(body, traj: Trajectory, r0: np.ndarray, rf: np.ndarray, *, spa
     if not far.any():  # a hop shorter than the sampling: judge it by its interior samples
         far = np.zeros(len(rs), dtype=bool)
         far[1:-1] = True
-    h, _ = body.surface.signed_height(rs[far])
-    return float(h.min())
+    h, _ = min_signed_height(body.surface, rs[far])
+    return h
 
 
 def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25,
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
-              rtol: float = RTOL, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
+              rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
               clearance: bool = True) -> HopResult:
     """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
 
@@ -207,8 +218,10 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     way : {"short", "long"}
         Lambert transfer direction.
     surface_tol : float [m]
-    rtol : float
-        Propagation tolerance.
+    rtol : float, optional
+        Propagation tolerance of the final iterations; default
+        :func:`fine_rtol` of ``tol`` (1e-9 for the default 1 mm), which keeps
+        the integration error of the arrival point ~30x below ``tol``.
     polish_with : Body, optional
         After converging on ``body`` (e.g. the fast field), continue Newton on
         this body's field (e.g. the exact one) reusing the last STM, until the
@@ -249,26 +262,33 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     v_guess = v.copy()
 
     # Far from the answer a loose tolerance is enough to point Newton the right way;
-    # the final iterations run at ``rtol``.
+    # once the miss is below COARSE_SWITCH the iterations run at ``rtol``.
+    rtol_polish = fine_rtol(polish_tol) if rtol is None else float(rtol)
+    rtol = fine_rtol(tol) if rtol is None else float(rtol)
     rtol_coarse = max(rtol, COARSE_RTOL)
+    first = {}  # first accepted step of the last arc at each tolerance: where the next one starts
 
-    def shoot(vel, stm=True, fine=True):
-        tr = propagate(body, r0, vel, tof, rtol=rtol if fine else rtol_coarse, stm=stm)
+    def shoot(vel, fine):
+        tr = propagate(body, r0, vel, tof, rtol=rtol if fine else rtol_coarse, stm=True,
+                       first_step=first.get(fine))
+        if len(tr.t) > 1:
+            first[fine] = float(tr.t[1] - tr.t[0])
         return tr, rf - tr.final_state[:3]
 
     traj, dr = shoot(v, fine=False)
     miss = float(np.linalg.norm(dr))
-    fine = False
-    if miss <= COARSE_SWITCH:
-        fine = True
-        traj, dr = shoot(v)
-        miss = float(np.linalg.norm(dr))
+    traj_fine = False
+    if miss <= 1e-2 * COARSE_SWITCH:  # a miss this small may be the coarse arc's own error: measure it finely
+        traj, dr = shoot(v, fine=True)
+        miss, traj_fine = float(np.linalg.norm(dr)), True
     history = [miss]
     it = 0
     message = "converged"
     ok = traj.success
-    while ok and (miss > tol or not fine) and it < max_iter:
+    while ok and (miss > tol or not traj_fine) and it < max_iter:
         it += 1
+        # the step from a coarse arc near the answer goes straight to the fine tolerance
+        fine = traj_fine or miss <= COARSE_SWITCH
         J = traj.stm[:3, 3:6]
         try:
             dv = np.linalg.solve(J, dr)
@@ -290,11 +310,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             message = f"Newton stalled after {it} iterations: no step reduces the miss of {miss:.4g} m"
             ok = False
             break
-        v, traj, dr, miss = v + alpha * dv, tr_try, dr_try, m_try
-        if not fine and miss <= COARSE_SWITCH:
-            fine = True
-            traj, dr = shoot(v)
-            miss = float(np.linalg.norm(dr))
+        v, traj, dr, miss, traj_fine = v + alpha * dv, tr_try, dr_try, m_try, fine
         history.append(miss)
         log.debug("hop Newton %d: miss %.3e m (step %.3g)", it, miss, alpha)
     if not traj.success:
@@ -307,13 +323,13 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         J = traj.stm[:3, 3:6]
         pol_model = polish_with.gravity
         pe0 = getattr(pol_model, "evaluations", 0)
-        tr_p = propagate(polish_with, r0, v, tof, rtol=rtol)
+        tr_p = propagate(polish_with, r0, v, tof, rtol=rtol_polish)
         dr_p = rf - tr_p.final_state[:3]
         miss_p = float(np.linalg.norm(dr_p))
         while miss_p > polish_tol and n_polish < max_polish:
             n_polish += 1
             v = v + np.linalg.solve(J, dr_p)
-            tr_p = propagate(polish_with, r0, v, tof, rtol=rtol)
+            tr_p = propagate(polish_with, r0, v, tof, rtol=rtol_polish)
             dr_p = rf - tr_p.final_state[:3]
             miss_p = float(np.linalg.norm(dr_p))
             history.append(miss_p)

@@ -136,7 +136,12 @@ def test_hop_text_plot_and_save(tmp_path):
     assert res.stdout.startswith("hop: |v0|") and "wrote" in res.stdout
     h = load_result(tmp_path / "hop.json")
     assert h.success and h.tof == 1800.0
-    assert (tmp_path / "hop.png").exists() and (tmp_path / "hop.npz").exists()
+    assert (tmp_path / "hop.png").exists()
+    doc = json.loads((tmp_path / "hop.json").read_text())
+    # arrays beyond INLINE_MAX values go to the .npz beside the JSON
+    assert (doc["npz"] is not None) == (h.states.size > 64)
+    assert doc["npz"] is None or (tmp_path / doc["npz"]).exists()
+    assert h.states.shape == (len(h.t), 6) and np.isfinite(h.states).all()
 
 
 def test_hop_bad_input():

@@ -23,7 +23,9 @@ def small_body():
 @pytest.fixture(scope="module")
 def hops(small_body):
     p, _ = small_body.sample_surface(3, seed=4)
-    return [solve_hop(small_body, p[0], p[1], 1800.0), solve_hop(small_body, p[1], p[2], 1500.0)]
+    # rtol 1e-12: enough integrator steps that the trajectory goes to the .npz beside the JSON
+    return [solve_hop(small_body, p[0], p[1], 1800.0, rtol=1e-12),
+            solve_hop(small_body, p[1], p[2], 1500.0, rtol=1e-12)]
 
 
 def assert_same(a, b, path="result"):
