@@ -32,10 +32,12 @@ COARSE_SWITCH = 1.0
 def fine_rtol(tol: float) -> float:
     """Propagation tolerance for a hop solved to ``tol`` [m]: 1e-6 per metre of ``tol``, in [1e-12, 1e-8].
 
-    Measured on the Figure 2 hops (full Gaskell Itokawa, 1 h): the arrival point
-    moves by 3e-5 m between rtol 1e-9 and 1e-11, 8e-5 m at 1e-8 and 5e-4 m at
-    1e-7 (the field's facet-scale roughness near launch and landing keeps DOP853
-    below its nominal order), so 1e-9 leaves the default 1 mm tolerance a 30x margin.
+    Measured on three Figure 2 hops (full Gaskell Itokawa fast field, 0.5/1/1.5 h), the arrival
+    point's distance from an rtol 1e-13 arc: 1e-5 ... 5e-5 m at 1e-9 with the STM and up to
+    2e-4 m without it, 9e-5 ... 3e-4 m at 1e-8, 2e-4 ... 5e-4 m at 1e-7 (the field's
+    facet-scale roughness near launch and landing keeps DOP853 below its nominal order). So
+    the default 1 mm tolerance keeps a >= 4x margin over the integration error at about
+    half the evaluations of rtol 1e-10.
     """
     return float(np.clip(1e-6 * tol, 1e-12, 1e-8))
 
@@ -221,7 +223,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     rtol : float, optional
         Propagation tolerance of the final iterations; default
         :func:`fine_rtol` of ``tol`` (1e-9 for the default 1 mm), which keeps
-        the integration error of the arrival point ~30x below ``tol``.
+        the integration error of the arrival point >= 4x below ``tol``.
     polish_with : Body, optional
         After converging on ``body`` (e.g. the fast field), continue Newton on
         this body's field (e.g. the exact one) reusing the last STM, until the
