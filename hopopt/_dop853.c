@@ -6,7 +6,8 @@
  * step costs 12 field evaluations and nothing else (SciPy spends ~15-30 us of Python per
  * right-hand side, as much as the fast field itself).
  *
- *   r' = v,  v' = g(r) - 2 w x v - w x (w x r) + d,   w = (0, 0, w), d constant,
+ *   r' = v,  v' = g(r) - 2 w x v - w x (w x r) + d(t),   w = (0, 0, w),
+ *   d(t) = constant + piecewise cubic in t (e.g. a scipy CubicSpline: knots x, coefficients c),
  *   Phi' = [[0, I], [T + W, C]] Phi,  W = diag(w^2, w^2, 0),  C = [[0, 2w, 0], [-2w, 0, 0], [0, 0, 0]].
  *
  * Accepted steps can be recorded (start time, step, states and the 13 stages of the state
@@ -17,10 +18,11 @@
 #include <stdint.h>
 #include <string.h>
 
-int hopopt_dop853_abi_version(void) { return 1; }
+int hopopt_dop853_abi_version(void) { return 2; }
 
 /* ---------------------------------------------------------------- coefficients (from SciPy) */
-/* generated from scipy.integrate._ivp.dop853_coefficients (the system is autonomous: no C) */
+/* generated from scipy.integrate._ivp.dop853_coefficients */
+static const double DP_C[16] = {0.0, 0.05260015195876773, 0.0789002279381516, 0.1183503419072274, 0.2816496580927726, 0.3333333333333333, 0.25, 0.3076923076923077, 0.6512820512820513, 0.6, 0.8571428571428571, 1.0, 1.0, 0.1, 0.2, 0.7777777777777778};
 static const double DP_A[16][16] = {
     {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
     {0.05260015195876773, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
@@ -135,26 +137,51 @@ int hopopt_field_exact(const void *vctx, const double *r, int want_t, double *g,
 }
 
 /* ---------------------------------------------------------------- right-hand side */
+/* a piecewise cubic in t: nk knots x, on [x_i, x_i+1] d = sum_k c[k][i] (t - x_i)^(3 - k) (scipy PPoly
+ * layout, c (4, nk - 1, 3) C-ordered); extrapolated with the end pieces */
+typedef struct {
+    int64_t nk;
+    const double *x, *c;
+} ppoly_t;
+
 typedef struct {
     hopopt_field_fn field;
     const void *ctx;
     double w, w2, d[3];
+    const ppoly_t *pp;
     int n; /* 6, or 42 with the STM */
     int64_t nfev;
 } sys_t;
 
-/* f = y' for the first `n` components (n = 6: state only). Returns nonzero if the field fails. */
-static int rhs(sys_t *s, const double *y, double *f, int n)
+static void ppoly_eval(const ppoly_t *pp, double t, double out[3])
 {
-    double g[3], T[9];
+    const int64_t m = pp->nk - 1;
+    int64_t lo = 0, hi = m - 1;
+    while (lo < hi) { /* last interval with x_i <= t */
+        const int64_t mid = (lo + hi + 1) / 2;
+        if (pp->x[mid] <= t) lo = mid; else hi = mid - 1;
+    }
+    const double s = t - pp->x[lo];
+    for (int j = 0; j < 3; ++j) {
+        double v = 0;
+        for (int k = 0; k < 4; ++k) v = v * s + pp->c[(k * m + lo) * 3 + j];
+        out[j] = v;
+    }
+}
+
+/* f = y' for the first `n` components (n = 6: state only). Returns nonzero if the field fails. */
+static int rhs(sys_t *s, double t, const double *y, double *f, int n)
+{
+    double g[3], T[9], dt[3] = {0, 0, 0};
     const int want_t = n > 6;
     if (s->field(s->ctx, y, want_t, g, T)) return 1;
     s->nfev++;
     const double w = s->w, w2 = s->w2;
     f[0] = y[3]; f[1] = y[4]; f[2] = y[5];
-    f[3] = g[0] + 2.0 * w * y[4] + w2 * y[0] + s->d[0];
-    f[4] = g[1] - 2.0 * w * y[3] + w2 * y[1] + s->d[1];
-    f[5] = g[2] + s->d[2];
+    if (s->pp) ppoly_eval(s->pp, t, dt);
+    f[3] = g[0] + 2.0 * w * y[4] + w2 * y[0] + s->d[0] + dt[0];
+    f[4] = g[1] - 2.0 * w * y[3] + w2 * y[1] + s->d[1] + dt[1];
+    f[5] = g[2] + s->d[2] + dt[2];
     if (!(isfinite(f[3]) && isfinite(f[4]) && isfinite(f[5]))) return 1;
     if (want_t) {
         const double *P = y + 6;
@@ -188,17 +215,18 @@ enum { OK = 0, STEP_TOO_SMALL = 1, FIELD_FAILED = 2, TOO_MANY_EVALS = 3, RECORD_
  * rtol, atol: (n,) tolerances; h0 > 0: first step to try (else SciPy's selection).
  * rec: cap records of REC doubles (cap 0: none).  info: nfev, accepted, rejected, records, last step.
  * Returns one of the status codes above. */
-int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double *dist, int n, double *y,
+int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp, int n,
+                  double *y,
                   double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev, int64_t cap,
                   double *rec, double *info)
 {
-    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, n, 0};
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
     if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
     double K[13][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX], err5[NMAX], err3[NMAX];
     int64_t nacc = 0, nrej = 0, nrec = 0;
     int status = OK;
     double t = 0.0, h_abs;
-    if (rhs(&s, y, K[0], n)) { status = FIELD_FAILED; goto done; }
+    if (rhs(&s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
     if (h0 > 0) {
         h_abs = h0 < tof ? h0 : tof;
     } else { /* scipy.integrate._ivp.common.select_initial_step, order 7 */
@@ -207,7 +235,7 @@ int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double
         double hh = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
         if (hh > tof) hh = tof;
         for (int i = 0; i < n; ++i) tmp[i] = y[i] + hh * K[0][i];
-        if (rhs(&s, tmp, K[1], n)) { status = FIELD_FAILED; goto done; }
+        if (rhs(&s, hh, tmp, K[1], n)) { status = FIELD_FAILED; goto done; }
         for (int i = 0; i < n; ++i) err5[i] = K[1][i] - K[0][i];
         const double d2 = rms(err5, scale, n) / hh;
         const double dm = d1 > d2 ? d1 : d2;
@@ -231,14 +259,14 @@ int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double
                     for (int j = 0; j < st; ++j) a += DP_A[st][j] * K[j][i];
                     tmp[i] = y[i] + h * a;
                 }
-                if (rhs(&s, tmp, K[st], n)) { status = FIELD_FAILED; goto done; }
+                if (rhs(&s, t + DP_C[st] * h, tmp, K[st], n)) { status = FIELD_FAILED; goto done; }
             }
             for (int i = 0; i < n; ++i) {
                 double b = 0;
                 for (int j = 0; j < 12; ++j) b += DP_B[j] * K[j][i];
                 yn[i] = y[i] + h * b;
             }
-            if (rhs(&s, yn, K[12], n)) { status = FIELD_FAILED; goto done; }
+            if (rhs(&s, t_new, yn, K[12], n)) { status = FIELD_FAILED; goto done; }
             for (int i = 0; i < n; ++i) {
                 scale[i] = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
                 double e5 = 0, e3 = 0;
@@ -283,10 +311,10 @@ done:
 }
 
 /* Dense output of recorded steps: F (nrec x 7 x 6), SciPy's Dop853DenseOutput coefficients. */
-int hopopt_dop853_dense(hopopt_field_fn field, const void *ctx, double w, const double *dist, int64_t nrec,
-                        const double *rec, double *F, double *info)
+int hopopt_dop853_dense(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp,
+                        int64_t nrec, const double *rec, double *F, double *info)
 {
-    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, 6, 0};
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, 6, 0};
     if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
     int status = OK;
     for (int64_t k = 0; k < nrec; ++k) {
@@ -300,7 +328,7 @@ int hopopt_dop853_dense(hopopt_field_fn field, const void *ctx, double w, const 
                 for (int j = 0; j < st; ++j) a += DP_A[st][j] * K[j][i];
                 tmp[i] = y0[i] + h * a;
             }
-            if (rhs(&s, tmp, K[st], 6)) { status = FIELD_FAILED; goto done; }
+            if (rhs(&s, R[0] + DP_C[st] * h, tmp, K[st], 6)) { status = FIELD_FAILED; goto done; }
         }
         double *Fk = F + 42 * k;
         for (int i = 0; i < 6; ++i) {

@@ -47,10 +47,10 @@ def _load():
     vp, i64, dbl, cint = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
     f = lib.hopopt_dop853
     f.restype = cint
-    f.argtypes = [vp, vp, dbl, vp, cint, vp, dbl, vp, vp, dbl, i64, i64, vp, vp]
+    f.argtypes = [vp, vp, dbl, vp, vp, cint, vp, dbl, vp, vp, dbl, i64, i64, vp, vp]
     d = lib.hopopt_dop853_dense
     d.restype = cint
-    d.argtypes = [vp, vp, dbl, vp, i64, vp, vp, vp]
+    d.argtypes = [vp, vp, dbl, vp, vp, i64, vp, vp, vp]
     return lib
 
 
@@ -69,6 +69,38 @@ class _PolyCtx(ctypes.Structure):
                 ("E", ctypes.c_void_p), ("D", ctypes.c_void_p), ("L", ctypes.c_void_p), ("nf", ctypes.c_int64),
                 ("F", ctypes.c_void_p), ("N", ctypes.c_void_p), ("grho", ctypes.c_double),
                 ("threads", ctypes.c_int64), ("r_ld", ctypes.c_double), ("r_far", ctypes.c_double)]
+
+
+class _PPolyStruct(ctypes.Structure):
+    _fields_ = [("nk", ctypes.c_int64), ("x", ctypes.c_void_p), ("c", ctypes.c_void_p)]
+
+
+class TimeTable:
+    """A disturbance d(t) [m/s^2] that is a piecewise cubic in time, for the compiled integrator.
+
+    Built from a ``scipy.interpolate.PPoly`` (e.g. ``CubicSpline``) of (3,) values, cubic
+    or lower order; extrapolated with its end pieces like SciPy's.
+    """
+
+    def __init__(self, pp):
+        c = np.asarray(pp.c, dtype=float)
+        x = np.asarray(pp.x, dtype=float)
+        if c.ndim != 3 or c.shape[2] != 3 or c.shape[0] > 4 or c.shape[1] != len(x) - 1:
+            raise ValueError(f"disturbance: a PPoly of (3,) values, order <= 3 is needed, got coefficients "
+                             f"of shape {c.shape}")
+        if c.shape[0] < 4:
+            c = np.concatenate([np.zeros((4 - c.shape[0], *c.shape[1:])), c])
+        if not (np.isfinite(c).all() and np.isfinite(x).all()):
+            raise ValueError("disturbance: the PPoly holds non-finite knots or coefficients")
+        self.x, self.c = np.ascontiguousarray(x), np.ascontiguousarray(c)
+        self.struct = _PPolyStruct(len(x), self.x.ctypes.data, self.c.ctypes.data)
+        self.ptr = ctypes.addressof(self.struct)
+
+    def __call__(self, t, r=None, v=None):
+        """d(t) (3,) [m/s^2]: the same values in Python (the SciPy path's form)."""
+        i = int(np.clip(np.searchsorted(self.x, t, side="right") - 1, 0, len(self.x) - 2))
+        s = t - self.x[i]
+        return ((self.c[0, i] * s + self.c[1, i]) * s + self.c[2, i]) * s + self.c[3, i]
 
 
 class _Field:
@@ -140,8 +172,8 @@ class DenseOutput:
     Calling it with times (k,) [s] returns (6, k) states (SciPy's ``OdeSolution`` layout).
     """
 
-    def __init__(self, field: _Field, model, w: float, dist, rec: np.ndarray):
-        self._field, self._model, self._w, self.rec = field, model, w, rec
+    def __init__(self, field: _Field, model, w: float, dist, rec: np.ndarray, table: TimeTable | None = None):
+        self._field, self._model, self._w, self.rec, self._table = field, model, w, rec, table
         self._dist = None if dist is None else np.ascontiguousarray(dist, dtype=float)
         self._F = None
         self.t_old = rec[:, 0]
@@ -153,7 +185,8 @@ class DenseOutput:
             info = np.zeros(1)
             rc = _load().hopopt_dop853_dense(self._field.fn, self._field.ctx_p, self._w,
                                              None if self._dist is None else self._dist.ctypes.data,
-                                             len(self.rec), self.rec.ctypes.data, F.ctypes.data, info.ctypes.data)
+                                             None if self._table is None else self._table.ptr, len(self.rec),
+                                             self.rec.ctypes.data, F.ctypes.data, info.ctypes.data)
             self._model.evaluations = getattr(self._model, "evaluations", 0) + int(info[0])
             if rc != 0:
                 raise RuntimeError(f"dense output failed: {_STATUS.get(rc, rc)}")
@@ -175,8 +208,8 @@ class DenseOutput:
 
 
 def propagate_compiled(field: _Field, model, w: float, y0: np.ndarray, tof: float, rtol: np.ndarray,
-                       atol: np.ndarray, *, dist=None, h0: float = 0.0, max_nfev: int = 2_000_000,
-                       cap: int = 256):
+                       atol: np.ndarray, *, dist=None, table: TimeTable | None = None, h0: float = 0.0,
+                       max_nfev: int = 2_000_000, cap: int = 256):
     """Run ``_dop853.c``; returns (status, message, y(tof), info, records (nrec, 92)).
 
     ``info``: nfev, accepted steps, rejected steps, records, last step [s], final time [s].
@@ -191,7 +224,8 @@ def propagate_compiled(field: _Field, model, w: float, y0: np.ndarray, tof: floa
         y = np.array(y0, dtype=float)
         rec = np.empty((cap, _REC))
         info = np.zeros(6)
-        rc = lib.hopopt_dop853(field.fn, field.ctx_p, w, None if dist_arr is None else dist_arr.ctypes.data, n,
+        rc = lib.hopopt_dop853(field.fn, field.ctx_p, w, None if dist_arr is None else dist_arr.ctypes.data,
+                               None if table is None else table.ptr, n,
                                y.ctypes.data, float(tof), rtol.ctypes.data, atol.ctypes.data, float(h0),
                                int(max_nfev), cap, rec.ctypes.data, info.ctypes.data)
         model.evaluations = getattr(model, "evaluations", 0) + int(info[0])

@@ -169,9 +169,11 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
         :func:`locate_impact`) and truncate the arc there.
     t_eval : (k,) float [s], optional
         Output times instead of the integrator's steps.
-    disturbance : callable (t, r, v) -> (3,) [m/s^2] or (3,) float [m/s^2], optional
-        A callable, or a constant acceleration (e.g. solar radiation pressure
-        over a hop), which the compiled integrator handles.
+    disturbance : callable (t, r, v) -> (3,) [m/s^2], (3,) float [m/s^2] or PPoly, optional
+        A callable; or, which the compiled integrator handles, a constant
+        acceleration (e.g. solar radiation pressure over a hop) or a piecewise
+        cubic in time (a ``scipy.interpolate.PPoly`` / ``CubicSpline`` of (3,)
+        values, e.g. a tabulated thrust or field correction).
     method : str
         ``solve_ivp`` method; "DOP853" runs compiled when the field allows.
     engine : {"auto", "compiled", "scipy"}
@@ -215,16 +217,20 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
     if atol is None:
         atol = rt * scale
     atol = np.broadcast_to(np.asarray(atol, dtype=float), y0.shape)
-    dist_const = None
-    if disturbance is not None and not callable(disturbance):
+    dist_const, table = None, None
+    if disturbance is not None and hasattr(disturbance, "c") and hasattr(disturbance, "x"):
+        from ._propagator import TimeTable
+        table = disturbance if isinstance(disturbance, TimeTable) else TimeTable(disturbance)
+        disturbance = table
+    elif disturbance is not None and not callable(disturbance):
         (dist_const,), _ = as_points(disturbance, "disturbance")
         disturbance = _constant(dist_const)
     t0 = time.perf_counter()
     traj = None
     if engine != "scipy":
-        traj = _propagate_compiled(model, body.spin_rate, y0, tof, rt, atol, stm, dist_const,
-                                   disturbance is None or dist_const is not None, method, t_eval, first_step,
-                                   required=engine == "compiled")
+        traj = _propagate_compiled(model, body.spin_rate, y0, tof, rt, atol, stm, dist_const, table,
+                                   disturbance is None or dist_const is not None or table is not None, method,
+                                   t_eval, first_step, required=engine == "compiled")
     if traj is None:
         rhs = _rhs_factory(model, body.spin_rate, stm, disturbance)
         sol = solve_ivp(rhs, (0.0, tof), y0, method=method, rtol=rt, atol=atol,
@@ -257,7 +263,8 @@ def _constant(d: np.ndarray) -> Callable:
     return disturbance
 
 
-def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, dist_ok, method, t_eval, first_step, required):
+def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, table, dist_ok, method, t_eval, first_step,
+                        required):
     """The compiled DOP853 arc, or None when it does not apply (then SciPy runs)."""
     from ._propagator import DenseOutput, compiled_field, propagate_compiled
 
@@ -269,7 +276,7 @@ def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, dist_ok, method,
                              f"field {getattr(model, 'name', type(model).__name__)!r}: use engine='auto'")
         return None
     n0 = getattr(model, "evaluations", 0)
-    rc, msg, y, info, rec = propagate_compiled(field, model, w, y0, tof, rt, atol, dist=dist,
+    rc, msg, y, info, rec = propagate_compiled(field, model, w, y0, tof, rt, atol, dist=dist, table=table,
                                                h0=first_step or 0.0)
     if rc == 2:  # a point the compiled kernel does not take (non-finite, multipole range): SciPy decides
         if required:
@@ -281,8 +288,8 @@ def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, dist_ok, method,
     states = np.vstack([rec[:, 2:8], y[None, :6]]) if len(rec) else y0[None, :6].copy()
     traj = Trajectory(t=t, states=states, stm=y[6:].reshape(6, 6).copy() if stm else None, success=rc == 0,
                       message=msg, nfev=int(info[0]), gravity_evaluations=int(model.evaluations - n0), wall_time=0.0,
-                      _sol=DenseOutput(field, model, w, None if dist is None else np.asarray(dist, float), rec)
-                      if len(rec) else None)
+                      _sol=DenseOutput(field, model, w, None if dist is None else np.asarray(dist, float), rec,
+                                       table) if len(rec) else None)
     traj.last_step = float(info[4])
     return traj
 

@@ -126,3 +126,21 @@ def test_engine_argument_checked(like):
         propagate(like, r0, v0, 10.0, engine="compiled", disturbance=lambda t, r, v: np.zeros(3))
     with pytest.raises(ValueError, match="disturbance"):
         propagate(like, r0, v0, 10.0, disturbance=[1.0, np.nan, 0.0])
+
+
+def test_piecewise_cubic_disturbance_matches_scipy(like):
+    from scipy.interpolate import CubicSpline
+
+    body = like.with_gravity("fast")
+    r0, v0 = _hop_start(body)
+    tk = np.linspace(0, 1800.0, 9)
+    rng = np.random.default_rng(2)
+    sp = CubicSpline(tk, rng.normal(0, 3e-7, (9, 3)))
+    a = propagate(body, r0, v0, 1800.0, disturbance=lambda t, r, v: sp(t), engine="scipy", rtol=1e-11)
+    b = propagate(body, r0, v0, 1800.0, disturbance=sp, engine="compiled", rtol=1e-11)
+    c = propagate(body, r0, v0, 1800.0, disturbance=sp(900.0), engine="compiled", rtol=1e-11)
+    assert np.linalg.norm(b.final_state[:3] - a.final_state[:3]) < 1e-6
+    assert np.abs(b.state_at(tk)[:, :3] - a.state_at(tk)[:, :3]).max() < 1e-6
+    assert np.linalg.norm(c.final_state[:3] - b.final_state[:3]) > 1e-4  # the time dependence is felt
+    with pytest.raises(ValueError, match="PPoly"):
+        propagate(body, r0, v0, 10.0, disturbance=CubicSpline(tk, np.zeros((9, 2))))
