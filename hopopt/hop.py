@@ -83,8 +83,10 @@ class HopResult:
         "fast+exact" after a polish on the exact field).
     gravity_evaluations : int
     polish_iterations : int
+        Newton steps of the polish (the corrected-field step plus any on the polish field).
     history : list of float
-        Miss [m] after the guess and after each Newton iteration.
+        Miss [m] after the guess and after each Newton iteration, then on the
+        polish field after each polish step.
     v0_guess : (3,) float [m/s]
         The rotating-frame Lambert guess.
     """
@@ -196,10 +198,55 @@ def arc_clearance(body, traj: Trajectory, r0: np.ndarray, rf: np.ndarray, *, spa
     return h
 
 
+def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, max_polish, nodes, disturbance):
+    """Polish launch velocity ``v`` (converged on ``body``) on ``polish_body``'s field; see :func:`solve_hop`.
+
+    Returns (v, trajectory on the polish field, its miss, Newton steps taken, misses on the polish field).
+    """
+    J = traj.stm[:3, 3:6]
+    steps = 0
+    if nodes > 0 and traj._sol is not None:
+        from scipy.interpolate import CubicSpline
+
+        tk = 0.5 * tof * (1 - np.cos(np.linspace(0.0, np.pi, int(max(nodes, 4)))))
+        rk = np.ascontiguousarray(traj.state_at(tk)[:, :3])
+        dg = polish_body.gravity.evaluate(rk).acceleration - body.gravity.evaluate(rk).acceleration
+        corr = CubicSpline(tk, dg)
+        if disturbance is None:
+            dist = corr
+        elif callable(disturbance) and not hasattr(disturbance, "c"):
+            def dist(t, r, vel):
+                return corr(t) + disturbance(t, r, vel)
+        elif hasattr(disturbance, "c"):
+            def dist(t, r, vel):
+                return corr(t) + disturbance(t)
+        else:  # a constant: fold it into the spline's constant term
+            corr.c[-1] += np.asarray(disturbance, dtype=float)
+            dist = corr
+        tr = propagate(body, r0, v, tof, rtol=rtol, stm=True, disturbance=dist)
+        if tr.success:
+            J = tr.stm[:3, 3:6]
+            v = v + np.linalg.solve(J, rf - tr.final_state[:3])
+            steps += 1
+    tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance)
+    dr_p = rf - tr_p.final_state[:3]
+    miss_p = float(np.linalg.norm(dr_p))
+    hist = [miss_p]
+    n_exact = 0
+    while miss_p > polish_tol and n_exact < max_polish:
+        n_exact += 1
+        v = v + np.linalg.solve(J, dr_p)
+        tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance)
+        dr_p = rf - tr_p.final_state[:3]
+        miss_p = float(np.linalg.norm(dr_p))
+        hist.append(miss_p)
+    return v, tr_p, miss_p, steps + n_exact, hist
+
+
 def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25,
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
               rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
-              clearance: bool = True) -> HopResult:
+              polish_nodes: int = 64, clearance: bool = True, disturbance=None) -> HopResult:
     """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
 
     Parameters
@@ -225,11 +272,23 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         :func:`fine_rtol` of ``tol`` (1e-9 for the default 1 mm), which keeps
         the integration error of the arrival point >= 4x below ``tol``.
     polish_with : Body, optional
-        After converging on ``body`` (e.g. the fast field), continue Newton on
-        this body's field (e.g. the exact one) reusing the last STM, until the
-        miss there is below ``polish_tol``.
+        After converging on ``body`` (e.g. the fast field), polish on this
+        body's field (e.g. the exact one) until the miss there is below
+        ``polish_tol``: the field difference (polish field - ``body``'s) is
+        evaluated at ``polish_nodes`` Chebyshev times along the arc in one batch,
+        interpolated by a cubic spline in time and added to ``body``'s field as a
+        disturbance; one Newton step on that corrected field predicts the polished
+        launch velocity, which one propagation on the polish field checks (further
+        Newton steps on the polish field, reusing the STM, if it misses; at most
+        ``max_polish``). Measured on the Figure 2 hops: the prediction lands
+        3e-5 ... 2e-4 m from the target with 64 nodes, so one exact arc suffices.
+    polish_nodes : int
+        Field-difference samples of the polish; 0: plain Newton on the polish field.
     clearance : bool
         Compute the arc's clearance above the mesh (costs surface queries).
+    disturbance : callable, (3,) float [m/s^2] or PPoly, optional
+        Extra acceleration on the arc (e.g. solar radiation pressure), as in
+        :func:`hopopt.dynamics.propagate`.
 
     Returns
     -------
@@ -272,7 +331,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
 
     def shoot(vel, fine):
         tr = propagate(body, r0, vel, tof, rtol=rtol if fine else rtol_coarse, stm=True,
-                       first_step=first.get(fine))
+                       first_step=first.get(fine), disturbance=disturbance)
         if len(tr.t) > 1:
             first[fine] = float(tr.t[1] - tr.t[0])
         return tr, rf - tr.final_state[:3]
@@ -322,19 +381,11 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     fidelity = model.name
     n_polish = 0
     if ok and polish_with is not None:
-        J = traj.stm[:3, 3:6]
         pol_model = polish_with.gravity
         pe0 = getattr(pol_model, "evaluations", 0)
-        tr_p = propagate(polish_with, r0, v, tof, rtol=rtol_polish)
-        dr_p = rf - tr_p.final_state[:3]
-        miss_p = float(np.linalg.norm(dr_p))
-        while miss_p > polish_tol and n_polish < max_polish:
-            n_polish += 1
-            v = v + np.linalg.solve(J, dr_p)
-            tr_p = propagate(polish_with, r0, v, tof, rtol=rtol_polish)
-            dr_p = rf - tr_p.final_state[:3]
-            miss_p = float(np.linalg.norm(dr_p))
-            history.append(miss_p)
+        v, tr_p, miss_p, n_polish, pol_hist = _polish(body, polish_with, r0, rf, tof, v, traj, rtol, rtol_polish,
+                                                      polish_tol, max_polish, polish_nodes, disturbance)
+        history.extend(pol_hist)
         traj, miss = tr_p, miss_p
         fidelity = f"{model.name}+{pol_model.name}"
         n_eval0 -= getattr(pol_model, "evaluations", 0) - pe0

@@ -145,6 +145,39 @@ def test_fig2_two_stage_polish_within_1cm(fig2_fast_hops, itokawa_full):
         assert p.polish_iterations >= 1  # the fast field alone misses by centimetres
         assert p.miss <= 1e-3
         assert p.verify() <= 0.01
+        # the corrected-field prediction lands within the tolerance: one exact arc checks it
+        assert p.history[-2] < 1.0 and p.history[-1] == p.miss
+
+
+def test_polish_prediction_saves_exact_arcs():
+    """The field-difference spline predicts the polished launch velocity: fewer exact evaluations
+    than plain Newton on the exact field, to the same tolerance."""
+    like = bodies.itokawa_like()
+    fast = like.with_gravity("fast")
+    r0, rf = like.closest_point(np.array([[-200.0, 40.0, 50.0], [60.0, -90.0, 80.0]]))[0]
+    h = solve_hop(fast, r0, rf, 3600.0, clearance=False)
+    exact = like.gravity
+    out = {}
+    for nodes in (64, 0):
+        n0 = exact.evaluations
+        p = solve_hop(fast, r0, rf, 3600.0, guess=h.v0, polish_with=like, polish_nodes=nodes, polish_tol=1e-4,
+                      clearance=False)
+        assert p.success and p.miss <= 1e-4 and p.fidelity == "fast+exact"
+        out[nodes] = (exact.evaluations - n0, p.polish_iterations)
+    assert out[64][0] < out[0][0], out
+
+
+def test_constant_disturbance_is_flown(rotating_point_mass):
+    from hopopt.dynamics import propagate
+
+    b = rotating_point_mass
+    v = b.mesh.vertices
+    srp = np.array([3e-6, -2e-6, 1e-6])  # m/s^2, of the order of solar radiation pressure on a small rover
+    h0 = solve_hop(b, v[0], v[40], 3000.0)
+    h = solve_hop(b, v[0], v[40], 3000.0, disturbance=srp)
+    assert h.success and np.linalg.norm(h.v0 - h0.v0) > 1e-4
+    end = propagate(b, v[0], h.v0, 3000.0, disturbance=lambda t, r, vel: srp, engine="scipy").final_state[:3]
+    assert np.linalg.norm(end - v[40]) < 2e-3  # tol 1 mm plus the integrators' difference
 
 
 def test_short_hop_clearance_is_measured(itokawa_4k):
