@@ -193,6 +193,30 @@ class DenseOutput:
             self._F = F
         return self._F
 
+    @property
+    def built(self) -> bool:
+        """Whether the 7th-order coefficients have been computed."""
+        return self._F is not None
+
+    def positions(self, t) -> np.ndarray:
+        """Positions (k, 3) [m] at times (k,) by quintic Hermite interpolation of the recorded steps.
+
+        Uses the positions, velocities and accelerations at both ends of each step (the first
+        and last stages), so it costs no field evaluation; its error is O(h^6) per step,
+        <= 2e-5 m on the Figure 2 arcs (for clearance and plotting; :meth:`__call__` is the
+        integrator-accurate interpolant).
+        """
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.t_old, tt, side="right") - 1, 0, len(self.t_old) - 1)
+        R = self.rec[k]
+        h = R[:, 1:2]
+        s = (tt - R[:, 0])[:, None] / h
+        s2, s3 = s * s, s * s * s
+        s4, s5 = s3 * s, s3 * s2
+        return ((1 - 10 * s3 + 15 * s4 - 6 * s5) * R[:, 2:5] + (s - 6 * s3 + 8 * s4 - 3 * s5) * h * R[:, 5:8]
+                + 0.5 * (s2 - 3 * s3 + 3 * s4 - s5) * h * h * R[:, 17:20] + (10 * s3 - 15 * s4 + 6 * s5) * R[:, 8:11]
+                + (-4 * s3 + 7 * s4 - 3 * s5) * h * R[:, 11:14] + 0.5 * (s3 - 2 * s4 + s5) * h * h * R[:, 89:92])
+
     def __call__(self, t):
         F = self._coefficients()
         tt = np.atleast_1d(np.asarray(t, dtype=float))

@@ -202,6 +202,16 @@ class Body:
         return self.with_gravity("exact")
 
     @cached_property
+    def fast(self) -> Body:
+        """This body with the planning-speed field, default options (itself if it already has one).
+
+        Built on first use and kept: the tree of the full Gaskell Itokawa model takes ~0.3 s.
+        """
+        if self.gravity.name == "fast":
+            return self
+        return self.with_gravity("fast")
+
+    @cached_property
     def normal_radius(self) -> float:
         """Radius [m] over which local surface normals are averaged: the mean edge length."""
         return float(self.mesh.edges_unique_length.mean())

@@ -84,6 +84,19 @@ class Trajectory:
         y = self._sol(tt)[:6]
         return y.T if tt.ndim else y
 
+    def positions_at(self, t) -> np.ndarray:
+        """Positions (k, 3) [m] at times ``t`` (k,) [s] for sampling the arc (clearance, plots).
+
+        For compiled arcs whose dense output has not been built this is a quintic
+        Hermite interpolant of the recorded steps (no field evaluations, <= 2e-5 m
+        on the Figure 2 arcs);
+        otherwise the dense output.
+        """
+        sol = self._sol
+        if sol is not None and hasattr(sol, "positions") and not sol.built:
+            return sol.positions(t)
+        return self.state_at(np.atleast_1d(t))[:, :3]
+
     @property
     def final_state(self) -> np.ndarray:
         """(6,) state at the last time."""
@@ -300,7 +313,7 @@ def sample_arc(traj: Trajectory, spacing: float = 0.5, min_samples: int = 64) ->
     length = float(np.linalg.norm(np.diff(r, axis=0), axis=1).sum())
     k = int(min(max(min_samples, np.ceil(length / spacing) + 1), 20000))
     ts = np.linspace(traj.t[0], traj.t[-1], k)
-    return ts, traj.state_at(ts)[:, :3]
+    return ts, traj.positions_at(ts)
 
 
 def locate_impact(body, traj: Trajectory, *, spacing: float = 0.5, liftoff_height: float = 0.05):

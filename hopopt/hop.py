@@ -24,6 +24,8 @@ log = logging.getLogger(__name__)
 
 #: largest cone angle the paper admits for launch and landing [rad]
 MAX_CONE_ANGLE = np.deg2rad(45.0)
+#: exact fields of at least this many facets are solved on their fast field and polished (``fast_start=None``)
+FAST_START_FACETS = 20_000
 #: propagation tolerance of Newton iterations while the miss exceeds COARSE_SWITCH [m]
 COARSE_RTOL = 1e-7
 COARSE_SWITCH = 1.0
@@ -198,6 +200,12 @@ def arc_clearance(body, traj: Trajectory, r0: np.ndarray, rf: np.ndarray, *, spa
     return h
 
 
+def _fast_available() -> bool:
+    from .gravity.fast import _load
+
+    return _load() is not None
+
+
 def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, max_polish, nodes, disturbance):
     """Polish launch velocity ``v`` (converged on ``body``) on ``polish_body``'s field; see :func:`solve_hop`.
 
@@ -246,7 +254,8 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, m
 def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25,
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
               rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
-              polish_nodes: int = 64, clearance: bool = True, disturbance=None) -> HopResult:
+              polish_nodes: int = 64, clearance: bool = True, disturbance=None,
+              fast_start: bool | None = None) -> HopResult:
     """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
 
     Parameters
@@ -289,6 +298,12 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     disturbance : callable, (3,) float [m/s^2] or PPoly, optional
         Extra acceleration on the arc (e.g. solar radiation pressure), as in
         :func:`hopopt.dynamics.propagate`.
+    fast_start : bool, optional
+        Solve on ``body.fast`` (the planning-speed field) and polish on
+        ``body``'s exact field to ``tol``: the same answer (the miss is
+        measured on the exact field; ``fidelity`` says "fast+exact") for a
+        fraction of the exact evaluations. Default: on for exact fields of at
+        least :data:`FAST_START_FACETS` facets when no ``polish_with`` is given.
 
     Returns
     -------
@@ -312,6 +327,19 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     _check_surface(body, r0, "r0", surface_tol)
     _check_surface(body, rf, "rf", surface_tol)
     model = body.gravity
+    if fast_start is None:
+        fast_start = (polish_with is None and model.name == "exact" and len(body.mesh.faces) >= FAST_START_FACETS
+                      and _fast_available())
+    if fast_start:
+        if model.name != "exact" or polish_with is not None:
+            raise ValueError(f"fast_start=True needs an exact-field body and no polish_with (got the "
+                             f"{model.name!r} field{' and polish_with' if polish_with is not None else ''})")
+        res = solve_hop(body.fast, r0, rf, tof, tol=tol, max_iter=max_iter, on_failure="return", guess=guess,
+                        way=way, surface_tol=surface_tol, rtol=rtol, polish_with=body, polish_tol=tol,
+                        max_polish=max_polish, polish_nodes=polish_nodes, clearance=clearance,
+                        disturbance=disturbance, fast_start=False)
+        res.wall_time = time.perf_counter() - t_start
+        return res if res.success else _fail(on_failure, res)
     n_eval0 = getattr(model, "evaluations", 0)
 
     if guess is None:
@@ -401,7 +429,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     sp0, spf = np.linalg.norm(v), np.linalg.norm(vf)
     launch = float(np.arccos(np.clip(v @ n0 / sp0, -1, 1))) if sp0 > 0 else 0.0
     landing = float(np.arccos(np.clip(-vf @ nf / spf, -1, 1))) if spf > 0 else 0.0
-    v_esc = float(body.escape_speed(r0))
+    v_esc = float(body_out.escape_speed(r0))  # on the field that produced v0
     clr = arc_clearance(body, traj, r0, rf) if clearance else float("nan")
     res = HopResult(
         r0=r0, rf=rf, tof=tof, v0=v, vf=vf, t=traj.t, states=traj.states, miss=miss, iterations=it,

@@ -188,3 +188,19 @@ def test_short_hop_clearance_is_measured(itokawa_4k):
     assert np.linalg.norm(rf - r0) < b.normal_radius
     h = solve_hop(b, r0, rf, 400.0)
     assert np.isfinite(h.clearance) and h.clearance > 0
+
+
+def test_fast_start_on_the_full_model_gives_the_exact_answer(fig2_hops, itokawa_full):
+    h = fig2_hops[2]  # 1 h, solved with the default fast start (49k facets >= FAST_START_FACETS)
+    assert h.fidelity == "fast+exact" and h.success
+    e = solve_hop(itokawa_full, FIG2_R0, FIG2_RF, h.tof, fast_start=False, clearance=False)
+    assert e.fidelity == "exact" and e.success
+    # both land within 1 mm on the exact field: launch velocities agree to ~1 mm / 1 h
+    assert np.linalg.norm(h.v0 - e.v0) < 2e-6
+    assert h.escape_speed == e.escape_speed  # diagnostics on the exact field either way
+
+
+def test_fast_start_needs_an_exact_body(rotating_point_mass):
+    v = rotating_point_mass.mesh.vertices
+    with pytest.raises(ValueError, match="fast_start=True needs an exact-field body"):
+        solve_hop(rotating_point_mass, v[0], v[1], 3600.0, fast_start=True)

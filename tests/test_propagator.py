@@ -144,3 +144,17 @@ def test_piecewise_cubic_disturbance_matches_scipy(like):
     assert np.linalg.norm(c.final_state[:3] - b.final_state[:3]) > 1e-4  # the time dependence is felt
     with pytest.raises(ValueError, match="PPoly"):
         propagate(body, r0, v0, 10.0, disturbance=CubicSpline(tk, np.zeros((9, 2))))
+
+
+def test_hermite_positions_match_dense_output_without_evaluations(like):
+    body = like.with_gravity("fast")
+    r0, v0 = _hop_start(body)
+    tr = propagate(body, r0, v0, 2400.0, engine="compiled")
+    ts = np.linspace(0, 2400.0, 777)
+    n0 = body.gravity.evaluations
+    p = tr.positions_at(ts)
+    assert body.gravity.evaluations == n0  # the recorded steps suffice
+    np.testing.assert_allclose(p[[0, -1]], tr.states[[0, -1], :3], atol=1e-9)
+    err = np.abs(p - tr.state_at(ts)[:, :3]).max()
+    assert 0 < err < 1e-4, err
+    assert np.abs(tr.positions_at(ts) - tr.state_at(ts)[:, :3]).max() == 0  # once built, the dense output is used
