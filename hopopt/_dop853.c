@@ -18,7 +18,7 @@
 #include <stdint.h>
 #include <string.h>
 
-int hopopt_dop853_abi_version(void) { return 2; }
+int hopopt_dop853_abi_version(void) { return 3; }
 
 /* ---------------------------------------------------------------- coefficients (from SciPy) */
 /* generated from scipy.integrate._ivp.dop853_coefficients */
@@ -50,6 +50,12 @@ static const double DP_D[4][16] = {
     {19.985053242002433, 0.0, 0.0, 0.0, 0.0, -387.0373087493518, -189.17813819516758, 527.8081592054236, -11.57390253995963, 6.8812326946963, -1.0006050966910838, 0.7777137798053443, -2.778205752353508, -60.19669523126412, 84.32040550667716, 11.99229113618279},
     {-25.69393346270375, 0.0, 0.0, 0.0, 0.0, -154.18974869023643, -231.5293791760455, 357.6391179106141, 93.40532418362432, -37.45832313645163, 104.0996495089623, 29.8402934266605, -43.53345659001114, 96.32455395918828, -39.17726167561544, -149.72683625798564},
 };
+
+/* Dormand-Prince 5(4) (scipy.integrate._ivp.rk.RK45) */
+static const double RK_C[6] = {0.0, 0.2, 0.3, 0.8, 0.8888888888888888, 1.0};
+static const double RK_A[6][6] = {{0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, {0.2, 0.0, 0.0, 0.0, 0.0, 0.0}, {0.075, 0.225, 0.0, 0.0, 0.0, 0.0}, {0.9777777777777777, -3.7333333333333334, 3.5555555555555554, 0.0, 0.0, 0.0}, {2.9525986892242035, -11.595793324188385, 9.822892851699436, -0.2908093278463649, 0.0, 0.0}, {2.8462752525252526, -10.757575757575758, 8.906422717743473, 0.2784090909090909, -0.2735313036020583, 0.0}};
+static const double RK_B[6] = {0.09114583333333333, 0.0, 0.44923629829290207, 0.6510416666666666, -0.322376179245283, 0.13095238095238096};
+static const double RK_E[7] = {-0.0012326388888888888, 0.0, 0.0042527702905061394, -0.03697916666666667, 0.05086379716981132, -0.0419047619047619, 0.025};
 
 /* ---------------------------------------------------------------- fields */
 /* A field: g (3) and, when want_t, the gradient tensor T (9, row-major) at r.
@@ -345,5 +351,103 @@ int hopopt_dop853_dense(hopopt_field_fn field, const void *ctx, double w, const 
     }
 done:
     info[0] = (double)s.nfev;
+    return status;
+}
+
+#define REC45 56 /* t_old, h, y_old (6), y_new (6), K (7 x 6) */
+
+/* Dormand-Prince 5(4) with SciPy's RK45 step control (error exponent -1/5, RMS norm), the
+ * same arguments as hopopt_dop853; records REC45 doubles per step (the 7 stages give the
+ * 4th-order dense output without extra evaluations). On the facet-scale roughness of a
+ * polyhedral field near the surface it takes about half DOP853's evaluations (measured on
+ * the Figure 2 hops, rtol 1e-7 ... 1e-10). */
+int hopopt_rk45(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp, int n,
+                double *y, double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev,
+                int64_t cap, double *rec, double *info)
+{
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
+    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
+    double K[7][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX], err[NMAX];
+    int64_t nacc = 0, nrej = 0, nrec = 0;
+    int status = OK;
+    double t = 0.0, h_abs;
+    if (rhs(&s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
+    if (h0 > 0) {
+        h_abs = h0 < tof ? h0 : tof;
+    } else { /* select_initial_step, error estimator order 4 */
+        for (int i = 0; i < n; ++i) scale[i] = atol[i] + fabs(y[i]) * rtol[i];
+        const double d0 = rms(y, scale, n), d1 = rms(K[0], scale, n);
+        double hh = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+        if (hh > tof) hh = tof;
+        for (int i = 0; i < n; ++i) tmp[i] = y[i] + hh * K[0][i];
+        if (rhs(&s, hh, tmp, K[1], n)) { status = FIELD_FAILED; goto done; }
+        for (int i = 0; i < n; ++i) err[i] = K[1][i] - K[0][i];
+        const double d2 = rms(err, scale, n) / hh;
+        const double dm = d1 > d2 ? d1 : d2;
+        double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, hh * 1e-3) : pow(0.01 / dm, 1.0 / 5.0);
+        h_abs = fmin(fmin(100 * hh, h1), tof);
+    }
+    while (t < tof) {
+        const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
+        int accepted = 0, step_rejected = 0;
+        double h = 0, t_new = 0;
+        while (!accepted) {
+            if (h_abs < min_step) { status = STEP_TOO_SMALL; goto done; }
+            if (s.nfev >= max_nfev) { status = TOO_MANY_EVALS; goto done; }
+            h = h_abs;
+            t_new = t + h;
+            if (t_new - tof > 0) { t_new = tof; h = t_new - t; h_abs = fabs(h); }
+            for (int st = 1; st < 6; ++st) {
+                for (int i = 0; i < n; ++i) {
+                    double a = 0;
+                    for (int j = 0; j < st; ++j) a += RK_A[st][j] * K[j][i];
+                    tmp[i] = y[i] + h * a;
+                }
+                if (rhs(&s, t + RK_C[st] * h, tmp, K[st], n)) { status = FIELD_FAILED; goto done; }
+            }
+            for (int i = 0; i < n; ++i) {
+                double b = 0;
+                for (int j = 0; j < 6; ++j) b += RK_B[j] * K[j][i];
+                yn[i] = y[i] + h * b;
+            }
+            if (rhs(&s, t_new, yn, K[6], n)) { status = FIELD_FAILED; goto done; }
+            double e2 = 0;
+            for (int i = 0; i < n; ++i) {
+                scale[i] = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
+                double e = 0;
+                for (int j = 0; j < 7; ++j) e += RK_E[j] * K[j][i];
+                e *= h / scale[i];
+                e2 += e * e;
+            }
+            const double en = sqrt(e2 / n);
+            if (en < 1.0) {
+                double factor = en == 0.0 ? 10.0 : fmin(10.0, 0.9 * pow(en, -0.2));
+                if (step_rejected) factor = fmin(1.0, factor);
+                h_abs *= factor;
+                accepted = 1;
+            } else {
+                h_abs *= fmax(0.2, 0.9 * pow(en, -0.2));
+                step_rejected = 1;
+                ++nrej;
+            }
+        }
+        if (cap > 0) {
+            if (nrec >= cap) { status = RECORD_FULL; goto done; }
+            double *R = rec + (int64_t)REC45 * nrec;
+            R[0] = t; R[1] = h;
+            for (int i = 0; i < 6; ++i) { R[2 + i] = y[i]; R[8 + i] = yn[i]; }
+            for (int j = 0; j < 7; ++j)
+                for (int i = 0; i < 6; ++i) R[14 + 6 * j + i] = K[j][i];
+            ++nrec;
+        }
+        ++nacc;
+        t = t_new;
+        memcpy(y, yn, (size_t)n * sizeof(double));
+        memcpy(K[0], K[6], (size_t)n * sizeof(double)); /* FSAL */
+        info[4] = h;
+    }
+done:
+    info[0] = (double)s.nfev; info[1] = (double)nacc; info[2] = (double)nrej; info[3] = (double)nrec;
+    info[5] = t;
     return status;
 }

@@ -30,7 +30,18 @@ from .gravity._build import load_library
 
 log = logging.getLogger(__name__)
 
-_REC = 92  # doubles per recorded step: t_old, h, y_old (6), y_new (6), K (13 x 6)
+#: doubles per recorded step: t_old, h, y_old (6), y_new (6), K (stages x 6)
+_REC = {"DOP853": 92, "RK45": 56}
+#: SciPy's RK45 dense-output matrix (scipy.integrate._ivp.rk.RK45.P)
+_RK45_P = np.array([
+    [1.0, -2.8535800653862835, 3.0717434641059005, -1.1270175653862835],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 4.023133379230305, -6.249321565289, 2.675424484351598],
+    [0.0, -3.7324019615885042, 10.068970589843675, -5.685526961588504],
+    [0.0, 2.5548038301849423, -6.399112377351017, 3.5219323679207912],
+    [0.0, -1.3744241142186024, 3.272657752246729, -1.7672812570757455],
+    [0.0, 1.3824689317781436, -3.764937863556287, 2.382468931778144]
+])
 _STATUS = {
     1: "step size fell below the round-off limit",
     2: "the gravity field could not be evaluated",
@@ -48,6 +59,9 @@ def _load():
     f = lib.hopopt_dop853
     f.restype = cint
     f.argtypes = [vp, vp, dbl, vp, vp, cint, vp, dbl, vp, vp, dbl, i64, i64, vp, vp]
+    r = lib.hopopt_rk45
+    r.restype = cint
+    r.argtypes = list(f.argtypes)
     d = lib.hopopt_dop853_dense
     d.restype = cint
     d.argtypes = [vp, vp, dbl, vp, vp, i64, vp, vp, vp]
@@ -172,14 +186,19 @@ class DenseOutput:
     Calling it with times (k,) [s] returns (6, k) states (SciPy's ``OdeSolution`` layout).
     """
 
-    def __init__(self, field: _Field, model, w: float, dist, rec: np.ndarray, table: TimeTable | None = None):
+    def __init__(self, field: _Field, model, w: float, dist, rec: np.ndarray, table: TimeTable | None = None,
+                 method: str = "DOP853"):
         self._field, self._model, self._w, self.rec, self._table = field, model, w, rec, table
+        self.method = method
         self._dist = None if dist is None else np.ascontiguousarray(dist, dtype=float)
         self._F = None
         self.t_old = rec[:, 0]
         self.h = rec[:, 1]
 
     def _coefficients(self) -> np.ndarray:
+        if self._F is None and self.method == "RK45":  # 4th-order interpolant from the stages: no evaluations
+            K = self.rec[:, 14:56].reshape(-1, 7, 6)
+            self._F = np.einsum("kji,jm->kim", K, _RK45_P)  # (nrec, 6, 4)
         if self._F is None:
             F = np.empty((len(self.rec), 7, 6))
             info = np.zeros(1)
@@ -209,19 +228,24 @@ class DenseOutput:
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         k = np.clip(np.searchsorted(self.t_old, tt, side="right") - 1, 0, len(self.t_old) - 1)
         R = self.rec[k]
+        a1 = slice(89, 92) if self.method == "DOP853" else slice(53, 56)  # acceleration of the last stage
         h = R[:, 1:2]
         s = (tt - R[:, 0])[:, None] / h
         s2, s3 = s * s, s * s * s
         s4, s5 = s3 * s, s3 * s2
         return ((1 - 10 * s3 + 15 * s4 - 6 * s5) * R[:, 2:5] + (s - 6 * s3 + 8 * s4 - 3 * s5) * h * R[:, 5:8]
                 + 0.5 * (s2 - 3 * s3 + 3 * s4 - s5) * h * h * R[:, 17:20] + (10 * s3 - 15 * s4 + 6 * s5) * R[:, 8:11]
-                + (-4 * s3 + 7 * s4 - 3 * s5) * h * R[:, 11:14] + 0.5 * (s3 - 2 * s4 + s5) * h * h * R[:, 89:92])
+                + (-4 * s3 + 7 * s4 - 3 * s5) * h * R[:, 11:14] + 0.5 * (s3 - 2 * s4 + s5) * h * h * R[:, a1])
 
     def __call__(self, t):
         F = self._coefficients()
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         k = np.clip(np.searchsorted(self.t_old, tt, side="right") - 1, 0, len(self.t_old) - 1)
         x = ((tt - self.t_old[k]) / self.h[k])[:, None]
+        if self.method == "RK45":
+            pw = np.stack([x[:, 0], x[:, 0] ** 2, x[:, 0] ** 3, x[:, 0] ** 4], axis=1)  # (k, 4)
+            y = self.rec[k, 2:8] + self.h[k, None] * np.einsum("kim,km->ki", F[k], pw)
+            return y[0] if np.ndim(t) == 0 else y.T
         Fk = F[k]
         y = np.zeros((len(tt), 6))
         for i in range(7):
@@ -233,22 +257,24 @@ class DenseOutput:
 
 def propagate_compiled(field: _Field, model, w: float, y0: np.ndarray, tof: float, rtol: np.ndarray,
                        atol: np.ndarray, *, dist=None, table: TimeTable | None = None, h0: float = 0.0,
-                       max_nfev: int = 2_000_000, cap: int = 256):
-    """Run ``_dop853.c``; returns (status, message, y(tof), info, records (nrec, 92)).
+                       max_nfev: int = 2_000_000, cap: int = 256, method: str = "DOP853"):
+    """Run ``_dop853.c`` (``method`` "DOP853" or "RK45"); returns (status, message, y(tof), info, records).
 
     ``info``: nfev, accepted steps, rejected steps, records, last step [s], final time [s].
     ``status`` 0 is success; 2 (field failed) asks the caller to use the SciPy path.
     """
     lib = _load()
+    fn = lib.hopopt_dop853 if method == "DOP853" else lib.hopopt_rk45
+    nrec_d = _REC[method]
     n = len(y0)
     dist_arr = None if dist is None else np.ascontiguousarray(dist, dtype=float)
     rtol = np.ascontiguousarray(rtol, dtype=float)
     atol = np.ascontiguousarray(atol, dtype=float)
     while True:
         y = np.array(y0, dtype=float)
-        rec = np.empty((cap, _REC))
+        rec = np.empty((cap, nrec_d))
         info = np.zeros(6)
-        rc = lib.hopopt_dop853(field.fn, field.ctx_p, w, None if dist_arr is None else dist_arr.ctypes.data,
+        rc = fn(field.fn, field.ctx_p, w, None if dist_arr is None else dist_arr.ctypes.data,
                                None if table is None else table.ptr, n,
                                y.ctypes.data, float(tof), rtol.ctypes.data, atol.ctypes.data, float(h0),
                                int(max_nfev), cap, rec.ctypes.data, info.ctypes.data)

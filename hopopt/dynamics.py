@@ -281,16 +281,17 @@ def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, table, dist_ok, 
     """The compiled DOP853 arc, or None when it does not apply (then SciPy runs)."""
     from ._propagator import DenseOutput, compiled_field, propagate_compiled
 
-    field = compiled_field(model) if (method == "DOP853" and t_eval is None and dist_ok) else None
+    field = compiled_field(model) if (method in ("DOP853", "RK45") and t_eval is None and dist_ok) else None
     if field is None:
         if required:
-            raise ValueError(f"engine='compiled' needs method='DOP853', no t_eval, a constant disturbance and an "
-                             f"exact, fast (on_inside='fast') or point-mass field; got method={method!r}, "
+            raise ValueError(f"engine='compiled' needs method 'DOP853' or 'RK45', no t_eval, a constant or "
+                             f"piecewise-cubic disturbance and an exact, fast (on_inside='fast') or point-mass "
+                             f"field; got method={method!r}, "
                              f"field {getattr(model, 'name', type(model).__name__)!r}: use engine='auto'")
         return None
     n0 = getattr(model, "evaluations", 0)
     rc, msg, y, info, rec = propagate_compiled(field, model, w, y0, tof, rt, atol, dist=dist, table=table,
-                                               h0=first_step or 0.0)
+                                               h0=first_step or 0.0, method=method)
     if rc == 2:  # a point the compiled kernel does not take (non-finite, multipole range): SciPy decides
         if required:
             raise ValueError(f"the compiled integrator could not evaluate the field at t = {info[5]:.6g} s; "
@@ -302,7 +303,7 @@ def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, table, dist_ok, 
     traj = Trajectory(t=t, states=states, stm=y[6:].reshape(6, 6).copy() if stm else None, success=rc == 0,
                       message=msg, nfev=int(info[0]), gravity_evaluations=int(model.evaluations - n0), wall_time=0.0,
                       _sol=DenseOutput(field, model, w, None if dist is None else np.asarray(dist, float), rec,
-                                       table) if len(rec) else None)
+                                       table, method) if len(rec) else None)
     traj.last_step = float(info[4])
     return traj
 

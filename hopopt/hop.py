@@ -34,12 +34,10 @@ COARSE_SWITCH = 1.0
 def fine_rtol(tol: float) -> float:
     """Propagation tolerance for a hop solved to ``tol`` [m]: 1e-6 per metre of ``tol``, in [1e-12, 1e-8].
 
-    Measured on three Figure 2 hops (full Gaskell Itokawa fast field, 0.5/1/1.5 h), the arrival
-    point's distance from an rtol 1e-13 arc: 1e-5 ... 5e-5 m at 1e-9 with the STM and up to
-    2e-4 m without it, 9e-5 ... 3e-4 m at 1e-8, 2e-4 ... 5e-4 m at 1e-7 (the field's
-    facet-scale roughness near launch and landing keeps DOP853 below its nominal order). So
-    the default 1 mm tolerance keeps a >= 4x margin over the integration error at about
-    half the evaluations of rtol 1e-10.
+    Measured on three Figure 2 hops (full Gaskell Itokawa fast field, 0.5/1/1.5 h, RK45), the
+    arrival point's distance from an rtol 1e-12 arc: 3e-6 ... 2.5e-5 m at 1e-9, 2e-5 ... 1.3e-4 m
+    at 1e-8, 7e-5 ... 5e-3 m at 1e-7. So the default 1 mm tolerance keeps a >= 40x margin
+    over the integration error.
     """
     return float(np.clip(1e-6 * tol, 1e-12, 1e-8))
 
@@ -206,7 +204,8 @@ def _fast_available() -> bool:
     return _load() is not None
 
 
-def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, max_polish, nodes, disturbance):
+def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, max_polish, nodes, disturbance,
+            method):
     """Polish launch velocity ``v`` (converged on ``body``) on ``polish_body``'s field; see :func:`solve_hop`.
 
     Returns (v, trajectory on the polish field, its miss, Newton steps taken, misses on the polish field).
@@ -231,12 +230,12 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, m
         else:  # a constant: fold it into the spline's constant term
             corr.c[-1] += np.asarray(disturbance, dtype=float)
             dist = corr
-        tr = propagate(body, r0, v, tof, rtol=rtol, stm=True, disturbance=dist)
+        tr = propagate(body, r0, v, tof, rtol=rtol, stm=True, disturbance=dist, method=method)
         if tr.success:
             J = tr.stm[:3, 3:6]
             v = v + np.linalg.solve(J, rf - tr.final_state[:3])
             steps += 1
-    tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance)
+    tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance, method=method)
     dr_p = rf - tr_p.final_state[:3]
     miss_p = float(np.linalg.norm(dr_p))
     hist = [miss_p]
@@ -244,7 +243,7 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, m
     while miss_p > polish_tol and n_exact < max_polish:
         n_exact += 1
         v = v + np.linalg.solve(J, dr_p)
-        tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance)
+        tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance, method=method)
         dr_p = rf - tr_p.final_state[:3]
         miss_p = float(np.linalg.norm(dr_p))
         hist.append(miss_p)
@@ -255,7 +254,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
               rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
               polish_nodes: int = 64, clearance: bool = True, disturbance=None,
-              fast_start: bool | None = None) -> HopResult:
+              fast_start: bool | None = None, method: str = "RK45") -> HopResult:
     """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
 
     Parameters
@@ -279,7 +278,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     rtol : float, optional
         Propagation tolerance of the final iterations; default
         :func:`fine_rtol` of ``tol`` (1e-9 for the default 1 mm), which keeps
-        the integration error of the arrival point >= 4x below ``tol``.
+        the integration error of the arrival point >= 40x below ``tol``.
     polish_with : Body, optional
         After converging on ``body`` (e.g. the fast field), polish on this
         body's field (e.g. the exact one) until the miss there is below
@@ -304,6 +303,12 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         measured on the exact field; ``fidelity`` says "fast+exact") for a
         fraction of the exact evaluations. Default: on for exact fields of at
         least :data:`FAST_START_FACETS` facets when no ``polish_with`` is given.
+    method : {"RK45", "DOP853"} or another ``solve_ivp`` method
+        Integrator of the shooting arcs (compiled for RK45 and DOP853). RK45
+        by default: the field's facet-scale roughness near launch and landing
+        keeps DOP853 far below its order, and Dormand-Prince 5(4) needs about
+        half its evaluations at every tolerance from 1e-7 to 1e-10 (measured
+        on the Figure 2 hops, full Gaskell Itokawa).
 
     Returns
     -------
@@ -337,7 +342,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         res = solve_hop(body.fast, r0, rf, tof, tol=tol, max_iter=max_iter, on_failure="return", guess=guess,
                         way=way, surface_tol=surface_tol, rtol=rtol, polish_with=body, polish_tol=tol,
                         max_polish=max_polish, polish_nodes=polish_nodes, clearance=clearance,
-                        disturbance=disturbance, fast_start=False)
+                        disturbance=disturbance, fast_start=False, method=method)
         res.wall_time = time.perf_counter() - t_start
         return res if res.success else _fail(on_failure, res)
     n_eval0 = getattr(model, "evaluations", 0)
@@ -359,7 +364,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
 
     def shoot(vel, fine):
         tr = propagate(body, r0, vel, tof, rtol=rtol if fine else rtol_coarse, stm=True,
-                       first_step=first.get(fine), disturbance=disturbance)
+                       first_step=first.get(fine), disturbance=disturbance, method=method)
         if len(tr.t) > 1:
             first[fine] = float(tr.t[1] - tr.t[0])
         return tr, rf - tr.final_state[:3]
@@ -412,7 +417,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         pol_model = polish_with.gravity
         pe0 = getattr(pol_model, "evaluations", 0)
         v, tr_p, miss_p, n_polish, pol_hist = _polish(body, polish_with, r0, rf, tof, v, traj, rtol, rtol_polish,
-                                                      polish_tol, max_polish, polish_nodes, disturbance)
+                                                      polish_tol, max_polish, polish_nodes, disturbance, method)
         history.extend(pol_hist)
         traj, miss = tr_p, miss_p
         fidelity = f"{model.name}+{pol_model.name}"

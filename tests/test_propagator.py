@@ -158,3 +158,19 @@ def test_hermite_positions_match_dense_output_without_evaluations(like):
     err = np.abs(p - tr.state_at(ts)[:, :3]).max()
     assert 0 < err < 1e-4, err
     assert np.abs(tr.positions_at(ts) - tr.state_at(ts)[:, :3]).max() == 0  # once built, the dense output is used
+
+
+@pytest.mark.parametrize("stm", [False, True])
+def test_rk45_equals_scipy_rk45(like, stm):
+    body = like.with_gravity("fast")
+    r0, v0 = _hop_start(body)
+    a = propagate(body, r0, v0, 2000.0, method="RK45", engine="scipy", rtol=1e-9, stm=stm)
+    b = propagate(body, r0, v0, 2000.0, method="RK45", engine="compiled", rtol=1e-9, stm=stm)
+    assert len(a.t) == len(b.t) and a.nfev == b.nfev  # RK45's dense output needs no extra stages
+    ts = np.linspace(0, 2000.0, 61)
+    assert np.abs(b.state_at(ts) - a.state_at(ts)).max() < 1e-9
+    if stm:
+        np.testing.assert_allclose(b.stm, a.stm, rtol=1e-8, atol=1e-10 * np.abs(a.stm).max())
+    n0 = body.gravity.evaluations
+    b.state_at(ts)
+    assert body.gravity.evaluations == n0
