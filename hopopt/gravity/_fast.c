@@ -206,6 +206,9 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
     double band2 = 1.0;
     for (int j = 0; j < order + 2; ++j) band2 *= 1.0 - delta;
     band2 = 1.0 - band2;
+    /* the same tests without divisions on the common paths: with bp = A b^(p+1), rhs = eabs D^(p+1) (D - b),
+     * mu1 = b / (theta D) and mu2 = bp / rhs; fully expanded when b <= (1 - delta) theta D and bp <= c2 rhs */
+    const double c1sq = (1.0 - delta) * (1.0 - delta) * th2, c2 = 1.0 - band2;
     stack[sp].k = 0; stack[sp].wt = 1.0; ++sp;
     (void)nnode;
     while (sp > 0) {
@@ -214,18 +217,18 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
         const double wt = stack[sp].wt;
         const double *N = nodes + NREC * k;
         const double dx = r[0] - N[0], dy = r[1] - N[1], dz = r[2] - N[2];
-        const double D2 = dx * dx + dy * dy + dz * dz;
+        const double D2 = dx * dx + dy * dy + dz * dz, b = N[3], b2 = b * b;
         double s = 0.0;
-        if (N[3] * N[3] < th2 * D2) {
-            const double D = sqrt(D2), q = N[3] / D;
-            double qp = q;
-            for (int j = 0; j < order; ++j) qp *= q;
-            const double mu2 = N[6] * qp / (eabs * (D - N[3]));
-            if (mu2 < 1.0) {
-                if (delta > 0) {
-                    s = smooth01((1.0 - N[3] / (theta * D)) / delta) * smooth01((1.0 - mu2) / band2);
-                } else {
+        if (b2 < th2 * D2) {
+            const double D = sqrt(D2);
+            double bp = N[6] * b, Dp = D;
+            for (int j = 0; j < order; ++j) { bp *= b; Dp *= D; }
+            const double rhs = eabs * Dp * (D - b);
+            if (bp < rhs) {
+                if (delta <= 0 || (b2 <= c1sq * D2 && bp <= c2 * rhs)) {
                     s = 1.0;
+                } else {
+                    s = smooth01((1.0 - b / (theta * D)) / delta) * smooth01((1.0 - bp / rhs) / band2);
                 }
             }
         }
