@@ -377,6 +377,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         miss, traj_fine = float(np.linalg.norm(dr)), True
     history = [miss]
     it = 0
+    tightened = 0
     message = "converged"
     ok = traj.success
     while ok and (miss > tol or not traj_fine) and it < max_iter:
@@ -400,6 +401,18 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
                 accepted = True
                 break
             alpha *= 0.5
+        if not accepted and fine and rtol > 1e-12 and tightened < 2:
+            # near the answer the miss can be integration noise (e.g. an arc crossing the surface,
+            # where the field's gradient jumps): tighten the tolerance and measure again
+            tightened += 1
+            rtol = max(rtol * 0.1, 1e-12)
+            first.pop(True, None)
+            log.debug("hop Newton %d: stalled at %.3e m, rtol -> %.0e", it, miss, rtol)
+            traj, dr = shoot(v, fine=True)
+            miss, traj_fine = float(np.linalg.norm(dr)), True
+            history.append(miss)
+            ok = traj.success
+            continue
         if not accepted:
             message = f"Newton stalled after {it} iterations: no step reduces the miss of {miss:.4g} m"
             ok = False

@@ -204,3 +204,14 @@ def test_fast_start_needs_an_exact_body(rotating_point_mass):
     v = rotating_point_mass.mesh.vertices
     with pytest.raises(ValueError, match="fast_start=True needs an exact-field body"):
         solve_hop(rotating_point_mass, v[0], v[1], 3600.0, fast_start=True)
+
+
+def test_newton_tightens_the_tolerance_when_the_miss_is_integration_noise(itokawa_4k):
+    """The 0.5 h Figure 2 hop dives through the 4k model: where the arc crosses the surface the
+    field's gradient jumps, and at rtol 1e-9 the miss is noisy at the millimetre level. Newton then
+    stalls at ~3 mm unless it tightens the integration tolerance (which it does, twice at most)."""
+    h = solve_hop(itokawa_4k, FIG2_R0, FIG2_RF, 1800.0, on_failure="return", clearance=False)
+    assert h.success and h.miss <= 1e-3, h.history
+    assert h.verify() <= 1e-2
+    # accepted Newton steps always reduce the miss; a rise is the re-measurement at a tighter rtol
+    assert any(b > a for a, b in zip(h.history, h.history[1:], strict=False)), h.history
