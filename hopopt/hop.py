@@ -26,6 +26,8 @@ log = logging.getLogger(__name__)
 MAX_CONE_ANGLE = np.deg2rad(45.0)
 #: exact fields of at least this many facets are solved on their fast field and polished (``fast_start=None``)
 FAST_START_FACETS = 20_000
+#: miss tolerance [m] of the fast stage of a fast start (the planner's search tolerance)
+FAST_STAGE_TOL = 0.02
 #: propagation tolerance of Newton iterations while the miss exceeds COARSE_SWITCH [m]
 COARSE_RTOL = 1e-7
 COARSE_SWITCH = 1.0
@@ -230,10 +232,16 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, m
         else:  # a constant: fold it into the spline's constant term
             corr.c[-1] += np.asarray(disturbance, dtype=float)
             dist = corr
-        tr = propagate(body, r0, v, tof, rtol=rtol, stm=True, disturbance=dist, method=method)
-        if tr.success:
+        # Newton on the corrected field, at the polish tolerance's rtol, until its miss is a tenth of polish_tol
+        for _ in range(3):
+            tr = propagate(body, r0, v, tof, rtol=rtol_p, stm=True, disturbance=dist, method=method)
+            if not tr.success:
+                break
             J = tr.stm[:3, 3:6]
-            v = v + np.linalg.solve(J, rf - tr.final_state[:3])
+            dr = rf - tr.final_state[:3]
+            if np.linalg.norm(dr) <= 0.1 * polish_tol:
+                break
+            v = v + np.linalg.solve(J, dr)
             steps += 1
     tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance, method=method)
     dr_p = rf - tr_p.final_state[:3]
@@ -254,7 +262,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
               rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
               polish_nodes: int = 64, clearance: bool = True, disturbance=None,
-              fast_start: bool | None = None, method: str = "RK45") -> HopResult:
+              fast_start: bool | None = None, method: str = "RK45", polish_rtol: float | None = None) -> HopResult:
     """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
 
     Parameters
@@ -292,6 +300,10 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         3e-5 ... 2e-4 m from the target with 64 nodes, so one exact arc suffices.
     polish_nodes : int
         Field-difference samples of the polish; 0: plain Newton on the polish field.
+    polish_rtol : float, optional
+        Propagation tolerance of the polish (default ``rtol`` if given, else a
+        tenth of :func:`fine_rtol` of ``polish_tol``: the polish field's arc
+        decides the reported miss, and arcs that cross the surface need it).
     clearance : bool
         Compute the arc's clearance above the mesh (costs surface queries).
     disturbance : callable, (3,) float [m/s^2] or PPoly, optional
@@ -301,8 +313,11 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         Solve on ``body.fast`` (the planning-speed field) and polish on
         ``body``'s exact field to ``tol``: the same answer (the miss is
         measured on the exact field; ``fidelity`` says "fast+exact") for a
-        fraction of the exact evaluations. Default: on for exact fields of at
-        least :data:`FAST_START_FACETS` facets when no ``polish_with`` is given.
+        fraction of the exact evaluations. The fast stage stops at
+        max(``tol``, :data:`FAST_STAGE_TOL`) with rtol 1e-7 (the polish removes its
+        miss together with the fast field's centimetres). Default: on for exact
+        fields of at least :data:`FAST_START_FACETS` facets when no
+        ``polish_with`` is given.
     method : {"RK45", "DOP853"} or another ``solve_ivp`` method
         Integrator of the shooting arcs (compiled for RK45 and DOP853). RK45
         by default: the field's facet-scale roughness near launch and landing
@@ -339,8 +354,10 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         if model.name != "exact" or polish_with is not None:
             raise ValueError(f"fast_start=True needs an exact-field body and no polish_with (got the "
                              f"{model.name!r} field{' and polish_with' if polish_with is not None else ''})")
-        res = solve_hop(body.fast, r0, rf, tof, tol=tol, max_iter=max_iter, on_failure="return", guess=guess,
-                        way=way, surface_tol=surface_tol, rtol=rtol, polish_with=body, polish_tol=tol,
+        res = solve_hop(body.fast, r0, rf, tof, tol=max(tol, FAST_STAGE_TOL), max_iter=max_iter,
+                        on_failure="return", guess=guess, way=way, surface_tol=surface_tol,
+                        rtol=max(COARSE_RTOL, fine_rtol(tol)),
+                        polish_rtol=0.1 * fine_rtol(tol) if rtol is None else rtol, polish_with=body, polish_tol=tol,
                         max_polish=max_polish, polish_nodes=polish_nodes, clearance=clearance,
                         disturbance=disturbance, fast_start=False, method=method)
         res.wall_time = time.perf_counter() - t_start
@@ -357,7 +374,8 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
 
     # Far from the answer a loose tolerance is enough to point Newton the right way;
     # once the miss is below COARSE_SWITCH the iterations run at ``rtol``.
-    rtol_polish = fine_rtol(polish_tol) if rtol is None else float(rtol)
+    rtol_polish = float(polish_rtol) if polish_rtol is not None else 0.1 * fine_rtol(polish_tol) if rtol is None \
+        else float(rtol)
     rtol = fine_rtol(tol) if rtol is None else float(rtol)
     rtol_coarse = max(rtol, COARSE_RTOL)
     first = {}  # first accepted step of the last arc at each tolerance: where the next one starts

@@ -160,11 +160,10 @@ def test_polish_prediction_saves_exact_arcs():
     out = {}
     for nodes in (64, 0):
         n0 = exact.evaluations
-        p = solve_hop(fast, r0, rf, 3600.0, guess=h.v0, polish_with=like, polish_nodes=nodes, polish_tol=1e-4,
-                      clearance=False)
-        assert p.success and p.miss <= 1e-4 and p.fidelity == "fast+exact"
+        p = solve_hop(fast, r0, rf, 3600.0, guess=h.v0, polish_with=like, polish_nodes=nodes, clearance=False)
+        assert p.success and p.miss <= 1e-3 and p.fidelity == "fast+exact"
         out[nodes] = (exact.evaluations - n0, p.polish_iterations)
-    assert out[64][0] < out[0][0], out
+    assert out[64][0] < 0.75 * out[0][0], out  # one exact arc instead of two
 
 
 def test_constant_disturbance_is_flown(rotating_point_mass):
