@@ -135,8 +135,16 @@ def main():
     for name, w, nfev in arcs:
         print(f"  {name:28} {w * 1e6:9.1f} us  {nfev:5d} evals  {w / ref[' +STM' in name]:6.3f} x SciPy DOP853")
     print()
+    walls = {lab: [r["wall"] for r in rows if r["model"] == lab] for lab in {r["model"] for r in rows}}
+    for res in ("4k", "full"):
+        ex = walls.get(f"{res} exact (default)" if res == "4k" else "full exact, fast_start=False")
+        fa = walls.get(f"{res} fast, planning settings")
+        if ex and fa:
+            print(f"per-hop speed-up of the fast field (planning settings) over the exact-only solve, {res}: "
+                  f"median {np.median(np.array(ex) / np.array(fa)):.0f}x")
+    print("(the planning-settings hop is the fast stage of the default full-model solve, before its polish)")
     targets = [("full", "full exact (default)", 1.0, "per hop on the full model, exact answer"),
-               ("full", "full fast, planning settings", 0.020, "per hop at planning fidelity")]
+               ("full", "full fast, planning settings", 0.020, "per hop at planning fidelity, before the polish")]
     for _, label, limit, what in targets:
         w = [r["wall"] for r in rows if r["model"] == label]
         ok = [r["ok"] for r in rows if r["model"] == label]
