@@ -3,7 +3,7 @@
 Usage::
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/gravity_fast.py [--models full,4k] [--n 2000] [--seed 0]
-        [--theta 0.45 --order 3 --leaf-size 8 --eps 7e-3]
+        [--theta 0.55 --order 3 --leaf-size 8 --eps 5e-3]
 
 Timings are the median of interleaved blocks (exact and fast alternate, so machine load hits
 both alike). The exact field is timed in its default configuration (all cores) and with one

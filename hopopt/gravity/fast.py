@@ -41,15 +41,16 @@ smooth along trajectories (a hard switch made DOP853 take ~15x more steps).
 
 Accuracy and speed (defaults, full Gaskell Itokawa model, 49,152 facets; see
 ``benchmarks/gravity_fast.py``): on 2,000 area-weighted points 0-100 m above
-the surface the relative acceleration error is 1.1e-4 median and 3.5e-4 max
-(potential 1.2e-4 max, tensor 3.7e-4 median); 1.3-30 radii away below 3e-4. One
-point costs ~11 us of CPU on that shell and ~16-19 us (U + g, with the tensor)
+the surface the relative acceleration error is 1e-4 median and 3.2e-4 max
+(potential 1e-4 max, tensor 3.4e-4 median); 1.3-30 radii away below 2e-4. One
+point (U + g, with the tensor alike) costs ~11 us of CPU on that shell and ~15 us
 at the points a Figure 2 hop solve evaluates (mostly 0-5 m from the surface),
-against ~1.5 ms for the exact sum. The defaults (theta 0.45, leaf 8, eps 7e-3)
-were chosen by measuring cost per hop = evaluations x time per point: a wider
-opening angle makes each point cheaper but the field rougher, so DOP853 takes
-more steps (theta 0.7 took 30 % more evaluations per hop, theta 0.35 18 %
-fewer at 1.5x the time per point). The tensor is the symmetrised gradient of
+against ~1.5 ms for the exact sum. The defaults (theta 0.55, leaf 8, eps 5e-3)
+were chosen by the measured cost per hop, evaluations x time per point: a wider
+opening angle makes each point cheaper but the field rougher, so the adaptive
+integrator takes more steps (theta 0.7 took 33 % more DOP853 evaluations), and
+a narrower one is smoother but dearer (theta 0.35: 18 % fewer evaluations at
+1.5x the time per point). The tensor is the symmetrised gradient of
 the normal-charge expansions: it matches finite differences of the fast g to
 ~1e-4, and the gradient of the fast U matches the fast g to ~1e-4 (both are
 expansions of the same exact identities, not derivatives of each other).
@@ -60,7 +61,7 @@ The traversal also returns the solid-angle sum (0 outside, 4 pi inside,
 2 pi on a facet), which classifies each point at no extra cost. Points inside
 the body (sum > 3 pi) stay on the tree by default (``on_inside="fast"``: the
 identities hold inside too and the measured error is about the same, median 1.5e-4,
-max 7e-4 at 0-40 m depth), are evaluated with the exact polyhedral field with
+max 6e-4 at 0-40 m depth), are evaluated with the exact polyhedral field with
 ``on_inside="exact"`` (counted in :attr:`FastGravity.fallbacks` and logged), or
 raise ``ValueError`` with ``on_inside="raise"``. The tree is the default
 because shooting solvers' Newton iterates pass through terrain: ``solve_hop``
@@ -91,7 +92,7 @@ from .model import GravityEval, GravityModel
 log = logging.getLogger(__name__)
 
 #: Default opening angle: a node is expanded when radius < theta * distance.
-DEFAULT_THETA = 0.45
+DEFAULT_THETA = 0.55
 #: Default multipole order (0 monopole, 1 dipole, 2 quadrupole, 3 octupole).
 DEFAULT_ORDER = 3
 #: Default number of facets per leaf.
@@ -101,7 +102,7 @@ DEFAULT_SURFACE_TOL = 1e-6
 #: Default width of the smooth acceptance band (0: hard switch, g then jumps slightly).
 DEFAULT_BLEND = 0.2
 #: Default node error bound, relative to the field scale V / max(|r - com|, R)^2 (see :class:`FastGravity`).
-DEFAULT_EPS = 7e-3
+DEFAULT_EPS = 5e-3
 
 _FREC = 25
 _NMOM = 20
