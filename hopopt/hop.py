@@ -31,6 +31,11 @@ FAST_STAGE_TOL = 0.02
 #: propagation tolerance of Newton iterations while the miss exceeds COARSE_SWITCH [m]
 COARSE_RTOL = 1e-7
 COARSE_SWITCH = 1.0
+#: ... and while it exceeds FAR_SWITCH [m]: far from the answer the arc only has to point Newton the
+#: right way (measured on the Figure 2 hops, fast field: 13 % fewer evaluations at the planner's
+#: settings, 8 % at tol 1 mm, same iterations)
+FAR_RTOL = 1e-5
+FAR_SWITCH = 10.0
 
 
 def fine_rtol(tol: float) -> float:
@@ -377,14 +382,14 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     rtol_polish = float(polish_rtol) if polish_rtol is not None else 0.1 * fine_rtol(polish_tol) if rtol is None \
         else float(rtol)
     rtol = fine_rtol(tol) if rtol is None else float(rtol)
-    rtol_coarse = max(rtol, COARSE_RTOL)
     first = {}  # first accepted step of the last arc at each tolerance: where the next one starts
 
-    def shoot(vel, fine):
-        tr = propagate(body, r0, vel, tof, rtol=rtol if fine else rtol_coarse, stm=True,
-                       first_step=first.get(fine), disturbance=disturbance, method=method)
+    def shoot(vel, fine, far=False):
+        rt = rtol if fine else max(rtol, FAR_RTOL if far else COARSE_RTOL)
+        tr = propagate(body, r0, vel, tof, rtol=rt, stm=True, first_step=first.get(rt), disturbance=disturbance,
+                       method=method)
         if len(tr.t) > 1:
-            first[fine] = float(tr.t[1] - tr.t[0])
+            first[rt] = float(tr.t[1] - tr.t[0])
         return tr, rf - tr.final_state[:3]
 
     traj, dr = shoot(v, fine=False)
@@ -413,7 +418,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             dv *= vs / np.linalg.norm(dv)
         alpha, accepted = 1.0, False
         for _ in range(10):
-            tr_try, dr_try = shoot(v + alpha * dv, fine=fine)
+            tr_try, dr_try = shoot(v + alpha * dv, fine=fine, far=miss > FAR_SWITCH)
             m_try = float(np.linalg.norm(dr_try))
             if tr_try.success and m_try < (1 - 1e-4 * alpha) * miss:
                 accepted = True
@@ -424,7 +429,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             # where the field's gradient jumps): tighten the tolerance and measure again
             tightened += 1
             rtol = max(rtol * 0.1, 1e-12)
-            first.pop(True, None)
+            first.pop(rtol * 10, None)
             log.debug("hop Newton %d: stalled at %.3e m, rtol -> %.0e", it, miss, rtol)
             traj, dr = shoot(v, fine=True)
             miss, traj_fine = float(np.linalg.norm(dr)), True

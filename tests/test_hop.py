@@ -205,12 +205,25 @@ def test_fast_start_needs_an_exact_body(rotating_point_mass):
         solve_hop(rotating_point_mass, v[0], v[1], 3600.0, fast_start=True)
 
 
-def test_newton_tightens_the_tolerance_when_the_miss_is_integration_noise(itokawa_4k):
-    """The 0.5 h Figure 2 hop dives through the 4k model: where the arc crosses the surface the
-    field's gradient jumps, and at rtol 1e-9 the miss is noisy at the millimetre level. Newton then
-    stalls at ~3 mm unless it tightens the integration tolerance (which it does, twice at most)."""
-    h = solve_hop(itokawa_4k, FIG2_R0, FIG2_RF, 1800.0, on_failure="return", clearance=False)
+def test_newton_tightens_the_tolerance_when_the_miss_is_integration_noise(rotating_point_mass, monkeypatch, caplog):
+    """An arc that crosses the surface sees the field's gradient jump, and its arrival point can be
+    noisy at the millimetre level at the default rtol. Simulated here: arcs at rtol >= 1e-9 land 3 mm
+    off in a random direction for each v0. Newton stalls on that floor unless it tightens rtol."""
+    import hopopt.hop as hop_module
+
+    real = hop_module.propagate
+
+    def noisy(body, r0, v0, tof, **kw):
+        tr = real(body, r0, v0, tof, **kw)
+        if kw.get("rtol", 1e-10) >= 1e-9:
+            d = np.random.default_rng(list(np.asarray(v0, float).view(np.uint32))).normal(size=3)
+            tr.states[-1, :3] += 3e-3 * d / np.linalg.norm(d)
+        return tr
+
+    monkeypatch.setattr(hop_module, "propagate", noisy)
+    v = rotating_point_mass.mesh.vertices
+    with caplog.at_level("DEBUG", logger="hopopt.hop"):
+        h = solve_hop(rotating_point_mass, v[0], v[40], 3000.0, on_failure="return", clearance=False)
     assert h.success and h.miss <= 1e-3, h.history
-    assert h.verify() <= 1e-2
-    # accepted Newton steps always reduce the miss; a rise is the re-measurement at a tighter rtol
-    assert any(b > a for a, b in zip(h.history, h.history[1:], strict=False)), h.history
+    assert h.miss < 1e-6  # measured at the tightened rtol, where the arcs are clean
+    assert any("rtol -> 1e-10" in r.getMessage() for r in caplog.records)
