@@ -92,6 +92,15 @@ def bench_model(res, n_batch, n_single, repeat, casadi_points):
             add("batch", f"hopopt C {what}, {label}",
                 with_threads(threads, lambda tensor=tensor: body.evaluate(batch, tensor)), n_batch)
 
+    # --- the planning-speed fast field (benchmarks/gravity_fast.py has its error statistics)
+    fast = body.fast
+    fast.evaluate(single[0])
+    for tensor, what in ((False, "U+g"), (True, "U+g+T")):
+        add("single", f"hopopt fast field {what}, 1 thread",
+            lambda tensor=tensor: [fast.evaluate(p, tensor) for p in single], n_single)
+        add("batch", f"hopopt fast field {what}, auto threads", lambda tensor=tensor: fast.evaluate(batch, tensor),
+            n_batch)
+
     # --- CasADi forms (single points; default thread policy)
     import casadi as ca
 
@@ -149,6 +158,15 @@ def main():
         for case, impl, per, ref in rows:
             ratio = per / ref if ref else float("nan")
             print(f"| {case} | {impl} | {per * 1e3:.4f} | {per / nf * 1e9:.1f} | {ratio:.3f} |")
+        t = {(c, i): p for c, i, p, _ in rows}
+        for what in ("U+g", "U+g+T"):
+            ex = t[("single", f"hopopt C {what}, 1 thread")]
+            fa = t[("single", f"hopopt fast field {what}, 1 thread")]
+            exb = min(v for (c, i), v in t.items() if c == "batch" and i.startswith(f"hopopt C {what},"))
+            fab = t[("batch", f"hopopt fast field {what}, auto threads")]
+            verdict = "MET" if ex / fa >= 20 else "NOT MET"
+            print(f"fast vs exact, {what}: single point {ex / fa:.1f}x, batch {exb / fab:.1f}x "
+                  f"(target >= 20x per evaluation on the full model: {verdict if res == 'full' else 'n/a'})")
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 
