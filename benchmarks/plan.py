@@ -12,6 +12,7 @@ Usage::
     python benchmarks/plan.py --method ea --population 4 --generations 3
     python benchmarks/plan.py --scenarios fig6 --method ea+refine
     python benchmarks/plan.py --fast                                      # 4k model, search on its fast field
+    python benchmarks/plan.py --search fast                               # search on the full model's fast field
 """
 
 from __future__ import annotations
@@ -50,10 +51,12 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--fast", action="store_true", help="plan on the 4k model, search on its fast field")
+    ap.add_argument("--search", choices=["4k", "fast"], default="4k",
+                    help="search on the 4k decimation (default) or on the planning model's own fast field")
     args = ap.parse_args(argv)
     try:
         body = bodies.itokawa(resolution="4k" if args.fast else "full")
-        search = body.with_gravity("fast") if args.fast else bodies.itokawa(resolution="4k")
+        search = body.fast if (args.fast or args.search == "fast") else bodies.itokawa(resolution="4k")
     except FileNotFoundError as exc:
         print(f"Gaskell Itokawa model absent ({exc}); nothing to benchmark", file=sys.stderr)
         return 1
