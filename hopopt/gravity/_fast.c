@@ -19,6 +19,7 @@
  *   xyy xyz xzz yyy yyz yzz zzz) of the charges q = (d, nx, ny, nz), interleaved (moment j of charge q
  *   at 4 j + q); M2 and M3 are stored traceless.
  * Output per point (NOUT): U, g (3), T (9, row-major), Laplacian, solid-angle sum.
+ * The facets of opened leaves are summed exactly in blocks of LBUF with vector log1p / atan2 (leaf_block).
  */
 
 #include <math.h>
@@ -52,57 +53,119 @@ typedef struct {
     int on_surface;  /* within stol of a facet (counts as outside) */
 } acc_t;
 
-static inline void facet_exact(const double *restrict F, const double r[3], int want_t, double stol, double wt,
-                               acc_t *a)
+/* ------------------------------------------------------------------ exact near field
+ * The facets of the opened leaves are collected (with their blend weights) in blocks of LBUF and summed by
+ * leaf_block: a gather pass computes everything but the transcendentals (the 3 edge factors' log1p
+ * arguments 2 l / (d_i + d_j - l) and the solid angle's atan2 arguments), one call per vector of glibc's
+ * libmvec (log1p, atan2; <= 4 ulp, no -ffast-math) fills the block, and an accumulation pass sums exactly
+ * the W&S facet terms (as _polyhedral.c does).  Without libmvec the same loops call the scalar functions.
+ * Per facet the arithmetic is that of the former one-facet-at-a-time loop; only the order in which facets
+ * (and node expansions) enter the accumulators changes, so results agree with it to round-off (~1e-15). */
+#if defined(__x86_64__) && defined(__GLIBC__) && \
+    (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 35)) && \
+    (defined(__AVX512F__) || defined(__AVX2__)) && !defined(HOPOPT_NO_MVEC)
+#include <immintrin.h>
+#if defined(__AVX512F__)
+#define VW 8
+__m512d _ZGVeN8vv_atan2(__m512d, __m512d);
+__m512d _ZGVeN8v_log1p(__m512d);
+static inline void v_atan2(const double *y, const double *x, double *o)
+{ _mm512_storeu_pd(o, _ZGVeN8vv_atan2(_mm512_loadu_pd(y), _mm512_loadu_pd(x))); }
+static inline void v_log1p(const double *x, double *o)
+{ _mm512_storeu_pd(o, _ZGVeN8v_log1p(_mm512_loadu_pd(x))); }
+#else
+#define VW 4
+__m256d _ZGVdN4vv_atan2(__m256d, __m256d);
+__m256d _ZGVdN4v_log1p(__m256d);
+static inline void v_atan2(const double *y, const double *x, double *o)
+{ _mm256_storeu_pd(o, _ZGVdN4vv_atan2(_mm256_loadu_pd(y), _mm256_loadu_pd(x))); }
+static inline void v_log1p(const double *x, double *o)
+{ _mm256_storeu_pd(o, _ZGVdN4v_log1p(_mm256_loadu_pd(x))); }
+#endif
+#else
+#define VW 1
+static inline void v_atan2(const double *y, const double *x, double *o) { o[0] = atan2(y[0], x[0]); }
+static inline void v_log1p(const double *x, double *o) { o[0] = log1p(x[0]); }
+#endif
+
+#define LBUF 32 /* facets per block (a multiple of VW) */
+_Static_assert(LBUF % VW == 0, "LBUF must be a multiple of the vector width");
+
+/* Exact terms of nb facets (records fb[j], blend weights wb[j]), per facet:
+ *   Phi = sum_e (u_e . r_e) L_e - h w,  grad Phi = -sum_e u_e L_e + n w. */
+static void leaf_block(const double *const *restrict fb, const double *restrict wb, int nb, const double r[3],
+                       int want_t, double stol, acc_t *a)
 {
-    double p[3][3], d[3];
-    for (int i = 0; i < 3; ++i) {
-        p[i][0] = F[3 * i] - r[0]; p[i][1] = F[3 * i + 1] - r[1]; p[i][2] = F[3 * i + 2] - r[2];
-        d[i] = sqrt(p[i][0] * p[i][0] + p[i][1] * p[i][1] + p[i][2] * p[i][2]);
-    }
-    const double *n = F + 9, *u = F + 12, *len = F + 21;
-    double phi = 0, gx = 0, gy = 0, gz = 0;
-    for (int e = 0; e < 3; ++e) {
-        const int i = e, j = (e + 1) % 3;
-        const double l = len[e], den = d[i] + d[j] - l;
-        if (!(den > 1e-14 * l)) continue; /* on the edge segment: (u.r_e) = 0, term dropped */
-        const double L = log1p(2.0 * l / den);
-        const double *ue = u + 3 * e;
-        phi += (ue[0] * p[i][0] + ue[1] * p[i][1] + ue[2] * p[i][2]) * L;
-        gx -= ue[0] * L; gy -= ue[1] * L; gz -= ue[2] * L;
-    }
-    const double cx = p[1][1] * p[2][2] - p[1][2] * p[2][1];
-    const double cy = p[1][2] * p[2][0] - p[1][0] * p[2][2];
-    const double cz = p[1][0] * p[2][1] - p[1][1] * p[2][0];
-    const double num = p[0][0] * cx + p[0][1] * cy + p[0][2] * cz;
-    const double dd = d[0] * d[1] * d[2]
-                    + d[0] * (p[1][0] * p[2][0] + p[1][1] * p[2][1] + p[1][2] * p[2][2])
-                    + d[1] * (p[2][0] * p[0][0] + p[2][1] * p[0][1] + p[2][2] * p[0][2])
-                    + d[2] * (p[0][0] * p[1][0] + p[0][1] * p[1][1] + p[0][2] * p[1][2]);
-    double w = 0;
-    if (num != 0) w = 2.0 * atan2(num, dd); /* in the facet's plane: mean of the one-sided limits */
-    const double h = n[0] * p[0][0] + n[1] * p[0][1] + n[2] * p[0][2];
-    if (fabs(h) <= stol && !a->on_surface) {
-        /* within stol of the plane: on the surface if the projection is in the (stol-grown) triangle */
-        int in = 1;
-        for (int e = 0; e < 3; ++e) {
-            const double *ue = u + 3 * e;
-            in &= ue[0] * p[e][0] + ue[1] * p[e][1] + ue[2] * p[e][2] >= -stol;
+    double LQ[3 * LBUF] __attribute__((aligned(64))), LL[3 * LBUF] __attribute__((aligned(64)));
+    double AY[LBUF] __attribute__((aligned(64))), AX[LBUF] __attribute__((aligned(64)));
+    double AW[LBUF] __attribute__((aligned(64)));
+    for (int j = 0; j < nb; ++j) {
+        const double *restrict F = fb[j];
+        double p[3][3], d[3];
+        for (int i = 0; i < 3; ++i) {
+            p[i][0] = F[3 * i] - r[0]; p[i][1] = F[3 * i + 1] - r[1]; p[i][2] = F[3 * i + 2] - r[2];
+            d[i] = sqrt(p[i][0] * p[i][0] + p[i][1] * p[i][1] + p[i][2] * p[i][2]);
         }
-        a->on_surface = in;
+        const double *len = F + 21;
+        for (int e = 0; e < 3; ++e) {
+            const double l = len[e], den = d[e] + d[(e + 1) % 3] - l;
+            /* on the edge segment: (u.r_e) = 0, the term is dropped (log1p(0) = 0) */
+            LQ[3 * j + e] = den > 1e-14 * l ? 2.0 * l / den : 0.0;
+        }
+        const double cx = p[1][1] * p[2][2] - p[1][2] * p[2][1];
+        const double cy = p[1][2] * p[2][0] - p[1][0] * p[2][2];
+        const double cz = p[1][0] * p[2][1] - p[1][1] * p[2][0];
+        AY[j] = p[0][0] * cx + p[0][1] * cy + p[0][2] * cz;
+        AX[j] = d[0] * d[1] * d[2]
+              + d[0] * (p[1][0] * p[2][0] + p[1][1] * p[2][1] + p[1][2] * p[2][2])
+              + d[1] * (p[2][0] * p[0][0] + p[2][1] * p[0][1] + p[2][2] * p[0][2])
+              + d[2] * (p[0][0] * p[1][0] + p[0][1] * p[1][1] + p[0][2] * p[1][2]);
     }
-    phi -= h * w;
-    phi *= wt;
-    a->uh += h * phi;
-    a->pn[0] += n[0] * phi; a->pn[1] += n[1] * phi; a->pn[2] += n[2] * phi;
-    a->w += wt * w;
-    if (want_t) {
-        gx = wt * (gx + n[0] * w); gy = wt * (gy + n[1] * w); gz = wt * (gz + n[2] * w);
-        a->gp[0] += n[0] * gx; a->gp[1] += n[0] * gy; a->gp[2] += n[0] * gz;
-        a->gp[3] += n[1] * gx; a->gp[4] += n[1] * gy; a->gp[5] += n[1] * gz;
-        a->gp[6] += n[2] * gx; a->gp[7] += n[2] * gy; a->gp[8] += n[2] * gz;
+    const int ne = 3 * nb, nev = (ne + VW - 1) / VW * VW, nfv = (nb + VW - 1) / VW * VW;
+    for (int j = ne; j < nev; ++j) LQ[j] = 0.0;
+    for (int j = nb; j < nfv; ++j) { AY[j] = 0.0; AX[j] = 1.0; }
+    for (int j = 0; j < nev; j += VW) v_log1p(LQ + j, LL + j);
+    for (int j = 0; j < nfv; j += VW) v_atan2(AY + j, AX + j, AW + j);
+    for (int j = 0; j < nb; ++j) {
+        const double *restrict F = fb[j];
+        const double wt = wb[j];
+        double p[3][3];
+        for (int i = 0; i < 3; ++i) {
+            p[i][0] = F[3 * i] - r[0]; p[i][1] = F[3 * i + 1] - r[1]; p[i][2] = F[3 * i + 2] - r[2];
+        }
+        const double *n = F + 9, *u = F + 12;
+        double phi = 0, gx = 0, gy = 0, gz = 0;
+        for (int e = 0; e < 3; ++e) {
+            const double L = LL[3 * j + e];
+            const double *ue = u + 3 * e;
+            phi += (ue[0] * p[e][0] + ue[1] * p[e][1] + ue[2] * p[e][2]) * L;
+            gx -= ue[0] * L; gy -= ue[1] * L; gz -= ue[2] * L;
+        }
+        /* in the facet's plane (num == 0): the mean of the one-sided limits, 0 */
+        const double w = AY[j] != 0 ? 2.0 * AW[j] : 0.0;
+        const double h = n[0] * p[0][0] + n[1] * p[0][1] + n[2] * p[0][2];
+        if (fabs(h) <= stol && !a->on_surface) {
+            /* within stol of the plane: on the surface if the projection is in the (stol-grown) triangle */
+            int in = 1;
+            for (int e = 0; e < 3; ++e) {
+                const double *ue = u + 3 * e;
+                in &= ue[0] * p[e][0] + ue[1] * p[e][1] + ue[2] * p[e][2] >= -stol;
+            }
+            a->on_surface = in;
+        }
+        phi -= h * w;
+        phi *= wt;
+        a->uh += h * phi;
+        a->pn[0] += n[0] * phi; a->pn[1] += n[1] * phi; a->pn[2] += n[2] * phi;
+        a->w += wt * w;
+        if (want_t) {
+            gx = wt * (gx + n[0] * w); gy = wt * (gy + n[1] * w); gz = wt * (gz + n[2] * w);
+            a->gp[0] += n[0] * gx; a->gp[1] += n[0] * gy; a->gp[2] += n[0] * gz;
+            a->gp[3] += n[1] * gx; a->gp[4] += n[1] * gy; a->gp[5] += n[1] * gz;
+            a->gp[6] += n[2] * gx; a->gp[7] += n[2] * gy; a->gp[8] += n[2] * gz;
+        }
     }
-    a->nnear++;
+    a->nnear += nb;
 }
 
 /* Multipole expansions of the four charges at once (moments interleaved M[4 * j + q], q = d, nx, ny, nz;
@@ -197,6 +260,9 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
     acc_t a = {0};
     struct { int64_t k; double wt; } stack[STACK];
     int sp = 0;
+    const double *fb[LBUF]; /* facets of the opened leaves, summed LBUF at a time */
+    double wb[LBUF];
+    int nb = 0;
     const double th2 = theta * theta;
     /* blend band: a node is fully expanded when mu1 = b / (theta D) <= 1 - delta and
      * mu2 = bound / eabs <= (1 - delta)^(p+2), opened when either reaches 1, and in between
@@ -238,12 +304,23 @@ static void eval_point(const double r[3], int64_t nnode, const double *restrict 
         const int64_t c0 = (int64_t)N[4], c1 = (int64_t)N[5];
         if (c0 < 0) { /* leaf: facets [start, start + count) */
             const int64_t f0 = -1 - c0;
-            for (int64_t f = f0; f < f0 + c1; ++f) facet_exact(facets + FREC * f, r, want_t, ctl[6], wc, &a);
+            for (int64_t f = f0; f < f0 + c1; ++f) {
+                fb[nb] = facets + FREC * f; wb[nb] = wc;
+                if (++nb == LBUF) { leaf_block(fb, wb, nb, r, want_t, ctl[6], &a); nb = 0; }
+            }
         } else {
+#if defined(__GNUC__)
+            /* the children are visited next: fetch their records (header and moments, 11 cache lines) */
+            for (int c = 0; c < NREC; c += 8) {
+                __builtin_prefetch(nodes + NREC * c0 + c);
+                __builtin_prefetch(nodes + NREC * c1 + c);
+            }
+#endif
             stack[sp].k = c1; stack[sp].wt = wc; ++sp;
             stack[sp].k = c0; stack[sp].wt = wc; ++sp;
         }
     }
+    if (nb > 0) leaf_block(fb, wb, nb, r, want_t, ctl[6], &a);
     const double pn0 = a.pn[0], pn1 = a.pn[1], pn2 = a.pn[2];
     /* d charges are n_f . (p_f - c_body): take r relative to the same centre (no cancellation for far origins) */
     const double uf = a.ud - (ex * a.pnf[0] + ey * a.pnf[1] + ez * a.pnf[2]);
