@@ -205,6 +205,19 @@ def arc_clearance(body, traj: Trajectory, r0: np.ndarray, rf: np.ndarray, *, spa
     return h
 
 
+def _next_alpha(alpha: float, r0: np.ndarray, r_try: np.ndarray, Jdv: np.ndarray) -> float:
+    """Step length after a rejected trial: minimise the quadratic model of the miss vector.
+
+    With r(a) = r0 - a J dv + a^2 c (r = rf - x_f; the model matches r(0), its slope and the
+    trial r(alpha)), pick the a in [0.1, 0.7] alpha with the smallest |r(a)|: far from the answer
+    the Newton step overshoots along a curve, and halving ignores where the trial landed.
+    """
+    c = (r_try - r0 + alpha * Jdv) / (alpha * alpha)
+    a = np.linspace(0.1, 0.7, 25) * alpha
+    res = r0[None, :] - a[:, None] * Jdv[None, :] + (a * a)[:, None] * c[None, :]
+    return float(a[np.argmin(np.einsum("ij,ij->i", res, res))])
+
+
 def _fast_available() -> bool:
     from .gravity.fast import _load
 
@@ -423,7 +436,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             if tr_try.success and m_try < (1 - 1e-4 * alpha) * miss:
                 accepted = True
                 break
-            alpha *= 0.5
+            alpha = _next_alpha(alpha, dr, dr_try, J @ dv) if tr_try.success else 0.5 * alpha
         if not accepted and fine and rtol > 1e-12 and tightened < 2:
             # near the answer the miss can be integration noise (e.g. an arc crossing the surface,
             # where the field's gradient jumps): tighten the tolerance and measure again

@@ -227,3 +227,20 @@ def test_newton_tightens_the_tolerance_when_the_miss_is_integration_noise(rotati
     assert h.success and h.miss <= 1e-3, h.history
     assert h.miss < 1e-6  # measured at the tightened rtol, where the arcs are clean
     assert any("rtol -> 1e-10" in r.getMessage() for r in caplog.records)
+
+
+def test_rejected_newton_step_is_shortened_along_the_quadratic_model():
+    from hopopt.hop import _next_alpha
+
+    r0 = np.array([100.0, 0.0, 0.0])
+    Jdv = r0.copy()  # the Newton step: r0 - a J dv vanishes at a = 1
+    c = np.array([300.0, 0.0, 0.0])  # overshoot: r(1) = c
+
+    def r(a):
+        return r0 - a * Jdv + a * a * c
+
+    a = _next_alpha(1.0, r0, r(1.0), Jdv)
+    grid = np.linspace(0.1, 0.7, 25)
+    best = grid[np.argmin([np.linalg.norm(r(g)) for g in grid])]
+    assert a == pytest.approx(best) and 0.1 <= a <= 0.7
+    assert np.linalg.norm(r(a)) < np.linalg.norm(r(0.5))  # better than halving here
