@@ -111,7 +111,7 @@ def main():
         run(b, R0, RF, f"{res} exact (default)", rows, reference=not (args.quick and res == "full"))
         if res == "full":
             run(b, R0, RF, "full exact, fast_start=False", rows, reference=False, fast_start=False)
-        run(fast, R0, RF, f"{res} fast, planning settings", rows, reference=False, repeat=3, exact=b,
+        run(fast, R0, RF, f"{res} fast, planning settings", rows, reference=False, repeat=5, exact=b,
             tol=SEARCH_TOL, rtol=SEARCH_RTOL, clearance=False)
         run(fast, R0, RF, f"{res} fast, tol 1 mm", rows, reference=False, repeat=3, exact=b)
     print(f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; fast-field build "
