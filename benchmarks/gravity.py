@@ -128,10 +128,13 @@ def bench_model(res, n_batch, n_single, repeat, casadi_points):
     # elsewhere on the machine hits one round of one case rather than a whole block of cases.
     best_t = [np.inf] * len(cases)
     for _ in tqdm(range(repeat), desc=f"itokawa {res} rounds", leave=False):
-        for i, (_, _, fn, _) in enumerate(cases):
-            t0 = time.perf_counter()
-            fn()
-            best_t[i] = min(best_t[i], time.perf_counter() - t0)
+        for i, (case, _, fn, _) in enumerate(cases):
+            # single-point cases run twice back to back: the second run sees its own data in cache,
+            # not the previous case's (the fast field's 11 MB node table is evicted by the exact rows)
+            for _ in range(2 if case == "single" else 1):
+                t0 = time.perf_counter()
+                fn()
+                best_t[i] = min(best_t[i], time.perf_counter() - t0)
     per = [t / c[3] for t, c in zip(best_t, cases, strict=True)]
     ref = {"single": per[0], "batch": per[2]}
     rows = [(c[0], c[1], p, ref[c[0]]) for c, p in zip(cases, per, strict=True)]
