@@ -3,10 +3,11 @@
 Pipeline (each stage timed in ``PlanResult.timings``):
 
 1. **search** on a cheaper body (``search_body``: by default the same mesh with
-   the fast field; a decimated mesh such as ``bodies.itokawa(resolution="4k")``
-   is much cheaper): surface RRT (``method="rrt"``) or RRT samples evolved by
-   the EA (``method="ea"``, ``"ea+refine"``, ``"ea+scp"``), leg by leg through
-   the waypoints;
+   the fast field, which on the full Gaskell Itokawa model is now also the
+   cheapest choice: Figure 6 ``ea+scp`` took 19.6 s searching there against
+   24.2 s on the exact field of the 4k decimation, ``benchmarks/plan.py``):
+   surface RRT (``method="rrt"``) or RRT samples evolved by the EA
+   (``method="ea"``, ``"ea+refine"``, ``"ea+scp"``), leg by leg through the waypoints;
 2. **refinement** (``"ea+refine"``: :func:`hopopt.planning.refine.refine_ipopt`,
    ``"ea+scp"``: :func:`hopopt.planning.scp.refine_scp`) of the EA's best path,
    on the search body;
