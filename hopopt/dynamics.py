@@ -222,7 +222,9 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
         y0 = np.concatenate([y0, np.eye(6).reshape(-1)])
         # columns of Phi: d/d r0 (dimensionless / 1/s) and d/d v0 (s / dimensionless)
         tsc = max(tof, 1.0)
-        blk = np.block([[np.ones((3, 3)), tsc * np.ones((3, 3))], [np.ones((3, 3)) / tsc, np.ones((3, 3))]])
+        blk = np.ones((6, 6))
+        blk[:3, 3:] = tsc
+        blk[3:, :3] = 1.0 / tsc
         scale = np.concatenate([scale, blk.reshape(-1)])
     rt = np.full(len(y0), float(rtol))
     if stm:
