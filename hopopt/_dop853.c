@@ -217,6 +217,36 @@ static double rms(const double *x, const double *scale, int n)
 
 enum { OK = 0, STEP_TOO_SMALL = 1, FIELD_FAILED = 2, TOO_MANY_EVALS = 3, RECORD_FULL = 4 };
 
+/* scipy.integrate._ivp.common.select_initial_step for an error estimator of `order`:
+ * the first step to try from y with y' = f0. Returns OK or FIELD_FAILED. */
+static int initial_step(sys_t *s, const double *y, const double *f0, int n, const double *rtol, const double *atol,
+                        double tof, double order, double *h_abs)
+{
+    double scale[NMAX], tmp[NMAX], f1[NMAX];
+    for (int i = 0; i < n; ++i) scale[i] = atol[i] + fabs(y[i]) * rtol[i];
+    const double d0 = rms(y, scale, n), d1 = rms(f0, scale, n);
+    double hh = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+    if (hh > tof) hh = tof;
+    for (int i = 0; i < n; ++i) tmp[i] = y[i] + hh * f0[i];
+    if (rhs(s, hh, tmp, f1, n)) return FIELD_FAILED;
+    for (int i = 0; i < n; ++i) tmp[i] = f1[i] - f0[i];
+    const double d2 = rms(tmp, scale, n) / hh;
+    const double dm = d1 > d2 ? d1 : d2;
+    const double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, hh * 1e-3) : pow(0.01 / dm, 1.0 / (order + 1.0));
+    *h_abs = fmin(fmin(100 * hh, h1), tof);
+    return OK;
+}
+
+/* Record an accepted step: t_old, h, y_old (6), y_new (6), then `nst` stages (6 each). */
+static void record_step(double *R, double t, double h, const double *y, const double *yn, const double (*K)[NMAX],
+                        int nst)
+{
+    R[0] = t; R[1] = h;
+    for (int i = 0; i < 6; ++i) { R[2 + i] = y[i]; R[8 + i] = yn[i]; }
+    for (int j = 0; j < nst; ++j)
+        for (int i = 0; i < 6; ++i) R[14 + 6 * j + i] = K[j][i];
+}
+
 /* Integrate y (n = 6 or 42 components; in: y(0), out: y(tof)) over [0, tof] (tof > 0).
  * rtol, atol: (n,) tolerances; h0 > 0: first step to try (else SciPy's selection).
  * rec: cap records of REC doubles (cap 0: none).  info: nfev, accepted, rejected, records, last step.
@@ -235,18 +265,8 @@ int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double
     if (rhs(&s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
     if (h0 > 0) {
         h_abs = h0 < tof ? h0 : tof;
-    } else { /* scipy.integrate._ivp.common.select_initial_step, order 7 */
-        for (int i = 0; i < n; ++i) scale[i] = atol[i] + fabs(y[i]) * rtol[i];
-        const double d0 = rms(y, scale, n), d1 = rms(K[0], scale, n);
-        double hh = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
-        if (hh > tof) hh = tof;
-        for (int i = 0; i < n; ++i) tmp[i] = y[i] + hh * K[0][i];
-        if (rhs(&s, hh, tmp, K[1], n)) { status = FIELD_FAILED; goto done; }
-        for (int i = 0; i < n; ++i) err5[i] = K[1][i] - K[0][i];
-        const double d2 = rms(err5, scale, n) / hh;
-        const double dm = d1 > d2 ? d1 : d2;
-        double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, hh * 1e-3) : pow(0.01 / dm, 1.0 / 8.0);
-        h_abs = fmin(fmin(100 * hh, h1), tof);
+    } else if ((status = initial_step(&s, y, K[0], n, rtol, atol, tof, 7.0, &h_abs)) != OK) {
+        goto done;
     }
     while (t < tof) {
         const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
@@ -297,11 +317,7 @@ int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double
         }
         if (cap > 0) {
             if (nrec >= cap) { status = RECORD_FULL; goto done; }
-            double *R = rec + (int64_t)REC * nrec;
-            R[0] = t; R[1] = h;
-            for (int i = 0; i < 6; ++i) { R[2 + i] = y[i]; R[8 + i] = yn[i]; }
-            for (int j = 0; j < 13; ++j)
-                for (int i = 0; i < 6; ++i) R[14 + 6 * j + i] = K[j][i];
+            record_step(rec + (int64_t)REC * nrec, t, h, y, yn, (const double (*)[NMAX])K, 13);
             ++nrec;
         }
         ++nacc;
@@ -367,25 +383,15 @@ int hopopt_rk45(hopopt_field_fn field, const void *ctx, double w, const double *
 {
     sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
     if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
-    double K[7][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX], err[NMAX];
+    double K[7][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX];
     int64_t nacc = 0, nrej = 0, nrec = 0;
     int status = OK;
     double t = 0.0, h_abs;
     if (rhs(&s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
     if (h0 > 0) {
         h_abs = h0 < tof ? h0 : tof;
-    } else { /* select_initial_step, error estimator order 4 */
-        for (int i = 0; i < n; ++i) scale[i] = atol[i] + fabs(y[i]) * rtol[i];
-        const double d0 = rms(y, scale, n), d1 = rms(K[0], scale, n);
-        double hh = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
-        if (hh > tof) hh = tof;
-        for (int i = 0; i < n; ++i) tmp[i] = y[i] + hh * K[0][i];
-        if (rhs(&s, hh, tmp, K[1], n)) { status = FIELD_FAILED; goto done; }
-        for (int i = 0; i < n; ++i) err[i] = K[1][i] - K[0][i];
-        const double d2 = rms(err, scale, n) / hh;
-        const double dm = d1 > d2 ? d1 : d2;
-        double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, hh * 1e-3) : pow(0.01 / dm, 1.0 / 5.0);
-        h_abs = fmin(fmin(100 * hh, h1), tof);
+    } else if ((status = initial_step(&s, y, K[0], n, rtol, atol, tof, 4.0, &h_abs)) != OK) {
+        goto done;
     }
     while (t < tof) {
         const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
@@ -433,11 +439,7 @@ int hopopt_rk45(hopopt_field_fn field, const void *ctx, double w, const double *
         }
         if (cap > 0) {
             if (nrec >= cap) { status = RECORD_FULL; goto done; }
-            double *R = rec + (int64_t)REC45 * nrec;
-            R[0] = t; R[1] = h;
-            for (int i = 0; i < 6; ++i) { R[2 + i] = y[i]; R[8 + i] = yn[i]; }
-            for (int j = 0; j < 7; ++j)
-                for (int i = 0; i < 6; ++i) R[14 + 6 * j + i] = K[j][i];
+            record_step(rec + (int64_t)REC45 * nrec, t, h, y, yn, (const double (*)[NMAX])K, 7);
             ++nrec;
         }
         ++nacc;
