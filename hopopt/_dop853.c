@@ -247,25 +247,85 @@ static void record_step(double *R, double t, double h, const double *y, const do
         for (int i = 0; i < 6; ++i) R[14 + 6 * j + i] = K[j][i];
 }
 
-/* Integrate y (n = 6 or 42 components; in: y(0), out: y(tof)) over [0, tof] (tof > 0).
- * rtol, atol: (n,) tolerances; h0 > 0: first step to try (else SciPy's selection).
- * rec: cap records of REC doubles (cap 0: none).  info: nfev, accepted, rejected, records, last step.
- * Returns one of the status codes above. */
-int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp, int n,
-                  double *y,
-                  double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev, int64_t cap,
-                  double *rec, double *info)
+/* One attempted step of size h from (t, y) with K[0] = f(t, y): fills the other stages and yn
+ * and returns SciPy's error norm (< 1: accept), or -1 when the field fails. */
+typedef double (*attempt_fn)(sys_t *s, double t, double h, const double *y, double (*K)[NMAX], double *yn,
+                             const double *rtol, const double *atol, int n);
+
+static double dop853_attempt(sys_t *s, double t, double h, const double *y, double (*K)[NMAX], double *yn,
+                             const double *rtol, const double *atol, int n)
 {
-    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
-    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
-    double K[13][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX], err5[NMAX], err3[NMAX];
+    double tmp[NMAX];
+    for (int st = 1; st < 12; ++st) {
+        for (int i = 0; i < n; ++i) {
+            double a = 0;
+            for (int j = 0; j < st; ++j) a += DP_A[st][j] * K[j][i];
+            tmp[i] = y[i] + h * a;
+        }
+        if (rhs(s, t + DP_C[st] * h, tmp, K[st], n)) return -1.0;
+    }
+    for (int i = 0; i < n; ++i) {
+        double b = 0;
+        for (int j = 0; j < 12; ++j) b += DP_B[j] * K[j][i];
+        yn[i] = y[i] + h * b;
+    }
+    if (rhs(s, t + h, yn, K[12], n)) return -1.0;
+    double n5 = 0, n3 = 0;
+    for (int i = 0; i < n; ++i) {
+        const double sc = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
+        double e5 = 0, e3 = 0;
+        for (int j = 0; j < 13; ++j) { e5 += DP_E5[j] * K[j][i]; e3 += DP_E3[j] * K[j][i]; }
+        e5 /= sc; e3 /= sc;
+        n5 += e5 * e5; n3 += e3 * e3;
+    }
+    return (n5 != 0 || n3 != 0) ? h * n5 / sqrt((n5 + 0.01 * n3) * n) : 0.0;
+}
+
+static double rk45_attempt(sys_t *s, double t, double h, const double *y, double (*K)[NMAX], double *yn,
+                           const double *rtol, const double *atol, int n)
+{
+    double tmp[NMAX];
+    for (int st = 1; st < 6; ++st) {
+        for (int i = 0; i < n; ++i) {
+            double a = 0;
+            for (int j = 0; j < st; ++j) a += RK_A[st][j] * K[j][i];
+            tmp[i] = y[i] + h * a;
+        }
+        if (rhs(s, t + RK_C[st] * h, tmp, K[st], n)) return -1.0;
+    }
+    for (int i = 0; i < n; ++i) {
+        double b = 0;
+        for (int j = 0; j < 6; ++j) b += RK_B[j] * K[j][i];
+        yn[i] = y[i] + h * b;
+    }
+    if (rhs(s, t + h, yn, K[6], n)) return -1.0;
+    double e2 = 0;
+    for (int i = 0; i < n; ++i) {
+        const double sc = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
+        double e = 0;
+        for (int j = 0; j < 7; ++j) e += RK_E[j] * K[j][i];
+        e *= h / sc;
+        e2 += e * e;
+    }
+    return sqrt(e2 / n);
+}
+
+/* The adaptive driver shared by both methods (SciPy's RungeKutta._step_impl): nst stages with the
+ * last one at the new point (FSAL), error exponent -1 / (order + 1), records of rsize doubles. */
+static int drive(sys_t *s, attempt_fn attempt, int nst, double order, int rsize, double *y, double tof,
+                 const double *rtol, const double *atol, double h0, int64_t max_nfev, int64_t cap, double *rec,
+                 double *info)
+{
+    const int n = s->n;
+    const double expo = -1.0 / (order + 1.0);
+    double K[13][NMAX], yn[NMAX];
     int64_t nacc = 0, nrej = 0, nrec = 0;
     int status = OK;
-    double t = 0.0, h_abs;
-    if (rhs(&s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
+    double t = 0.0, h_abs = 0.0;
+    if (rhs(s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
     if (h0 > 0) {
         h_abs = h0 < tof ? h0 : tof;
-    } else if ((status = initial_step(&s, y, K[0], n, rtol, atol, tof, 7.0, &h_abs)) != OK) {
+    } else if ((status = initial_step(s, y, K[0], n, rtol, atol, tof, order, &h_abs)) != OK) {
         goto done;
     }
     while (t < tof) {
@@ -274,62 +334,67 @@ int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double
         double h = 0, t_new = 0;
         while (!accepted) {
             if (h_abs < min_step) { status = STEP_TOO_SMALL; goto done; }
-            if (s.nfev >= max_nfev) { status = TOO_MANY_EVALS; goto done; }
+            if (s->nfev >= max_nfev) { status = TOO_MANY_EVALS; goto done; }
             h = h_abs;
             t_new = t + h;
             if (t_new - tof > 0) { t_new = tof; h = t_new - t; h_abs = fabs(h); }
-            /* stages 2..12 */
-            for (int st = 1; st < 12; ++st) {
-                for (int i = 0; i < n; ++i) {
-                    double a = 0;
-                    for (int j = 0; j < st; ++j) a += DP_A[st][j] * K[j][i];
-                    tmp[i] = y[i] + h * a;
-                }
-                if (rhs(&s, t + DP_C[st] * h, tmp, K[st], n)) { status = FIELD_FAILED; goto done; }
-            }
-            for (int i = 0; i < n; ++i) {
-                double b = 0;
-                for (int j = 0; j < 12; ++j) b += DP_B[j] * K[j][i];
-                yn[i] = y[i] + h * b;
-            }
-            if (rhs(&s, t_new, yn, K[12], n)) { status = FIELD_FAILED; goto done; }
-            for (int i = 0; i < n; ++i) {
-                scale[i] = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
-                double e5 = 0, e3 = 0;
-                for (int j = 0; j < 13; ++j) { e5 += DP_E5[j] * K[j][i]; e3 += DP_E3[j] * K[j][i]; }
-                err5[i] = e5 / scale[i];
-                err3[i] = e3 / scale[i];
-            }
-            double n5 = 0, n3 = 0;
-            for (int i = 0; i < n; ++i) { n5 += err5[i] * err5[i]; n3 += err3[i] * err3[i]; }
-            double err = 0.0;
-            if (n5 != 0 || n3 != 0) err = h * n5 / sqrt((n5 + 0.01 * n3) * n);
+            const double err = attempt(s, t, h, y, K, yn, rtol, atol, n);
+            if (err < 0) { status = FIELD_FAILED; goto done; }
             if (err < 1.0) {
-                double factor = err == 0.0 ? 10.0 : fmin(10.0, 0.9 * pow(err, -1.0 / 8.0));
+                double factor = err == 0.0 ? 10.0 : fmin(10.0, 0.9 * pow(err, expo));
                 if (step_rejected) factor = fmin(1.0, factor);
                 h_abs *= factor;
                 accepted = 1;
             } else {
-                h_abs *= fmax(0.2, 0.9 * pow(err, -1.0 / 8.0));
+                h_abs *= fmax(0.2, 0.9 * pow(err, expo));
                 step_rejected = 1;
                 ++nrej;
             }
         }
         if (cap > 0) {
             if (nrec >= cap) { status = RECORD_FULL; goto done; }
-            record_step(rec + (int64_t)REC * nrec, t, h, y, yn, (const double (*)[NMAX])K, 13);
+            record_step(rec + (int64_t)rsize * nrec, t, h, y, yn, (const double (*)[NMAX])K, nst);
             ++nrec;
         }
         ++nacc;
         t = t_new;
         memcpy(y, yn, (size_t)n * sizeof(double));
-        memcpy(K[0], K[12], (size_t)n * sizeof(double)); /* FSAL */
+        memcpy(K[0], K[nst - 1], (size_t)n * sizeof(double)); /* FSAL */
         info[4] = h;
     }
 done:
-    info[0] = (double)s.nfev; info[1] = (double)nacc; info[2] = (double)nrej; info[3] = (double)nrec;
+    info[0] = (double)s->nfev; info[1] = (double)nacc; info[2] = (double)nrej; info[3] = (double)nrec;
     info[5] = t;
     return status;
+}
+
+/* Integrate y (n = 6 or 42 components; in: y(0), out: y(tof)) over [0, tof] (tof > 0) with DOP853.
+ * rtol, atol: (n,) tolerances; h0 > 0: first step to try (else SciPy's selection).
+ * rec: cap records of REC doubles (cap 0: none).  info: nfev, accepted, rejected, records, last step,
+ * final time.  Returns one of the status codes above. */
+int hopopt_dop853(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp, int n,
+                  double *y, double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev,
+                  int64_t cap, double *rec, double *info)
+{
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
+    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
+    return drive(&s, dop853_attempt, 13, 7.0, REC, y, tof, rtol, atol, h0, max_nfev, cap, rec, info);
+}
+
+#define REC45 56 /* t_old, h, y_old (6), y_new (6), K (7 x 6) */
+
+/* Dormand-Prince 5(4) with SciPy's RK45 step control (error exponent -1/5, RMS norm), the
+ * same arguments as hopopt_dop853; records REC45 doubles per step (the 7 stages give the
+ * 4th-order dense output without extra evaluations). On the facet-scale roughness of a
+ * polyhedral field near the surface it takes about half DOP853's evaluations (measured on
+ * the Figure 2 hops, rtol 1e-7 ... 1e-10). */
+int hopopt_rk45(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp, int n,
+                double *y, double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev,
+                int64_t cap, double *rec, double *info)
+{
+    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
+    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
+    return drive(&s, rk45_attempt, 7, 4.0, REC45, y, tof, rtol, atol, h0, max_nfev, cap, rec, info);
 }
 
 /* Dense output of recorded steps: F (nrec x 7 x 6), SciPy's Dop853DenseOutput coefficients. */
@@ -370,86 +435,3 @@ done:
     return status;
 }
 
-#define REC45 56 /* t_old, h, y_old (6), y_new (6), K (7 x 6) */
-
-/* Dormand-Prince 5(4) with SciPy's RK45 step control (error exponent -1/5, RMS norm), the
- * same arguments as hopopt_dop853; records REC45 doubles per step (the 7 stages give the
- * 4th-order dense output without extra evaluations). On the facet-scale roughness of a
- * polyhedral field near the surface it takes about half DOP853's evaluations (measured on
- * the Figure 2 hops, rtol 1e-7 ... 1e-10). */
-int hopopt_rk45(hopopt_field_fn field, const void *ctx, double w, const double *dist, const ppoly_t *pp, int n,
-                double *y, double tof, const double *rtol, const double *atol, double h0, int64_t max_nfev,
-                int64_t cap, double *rec, double *info)
-{
-    sys_t s = {field, ctx, w, w * w, {0, 0, 0}, pp, n, 0};
-    if (dist) { s.d[0] = dist[0]; s.d[1] = dist[1]; s.d[2] = dist[2]; }
-    double K[7][NMAX], yn[NMAX], tmp[NMAX], scale[NMAX];
-    int64_t nacc = 0, nrej = 0, nrec = 0;
-    int status = OK;
-    double t = 0.0, h_abs;
-    if (rhs(&s, 0.0, y, K[0], n)) { status = FIELD_FAILED; goto done; }
-    if (h0 > 0) {
-        h_abs = h0 < tof ? h0 : tof;
-    } else if ((status = initial_step(&s, y, K[0], n, rtol, atol, tof, 4.0, &h_abs)) != OK) {
-        goto done;
-    }
-    while (t < tof) {
-        const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
-        int accepted = 0, step_rejected = 0;
-        double h = 0, t_new = 0;
-        while (!accepted) {
-            if (h_abs < min_step) { status = STEP_TOO_SMALL; goto done; }
-            if (s.nfev >= max_nfev) { status = TOO_MANY_EVALS; goto done; }
-            h = h_abs;
-            t_new = t + h;
-            if (t_new - tof > 0) { t_new = tof; h = t_new - t; h_abs = fabs(h); }
-            for (int st = 1; st < 6; ++st) {
-                for (int i = 0; i < n; ++i) {
-                    double a = 0;
-                    for (int j = 0; j < st; ++j) a += RK_A[st][j] * K[j][i];
-                    tmp[i] = y[i] + h * a;
-                }
-                if (rhs(&s, t + RK_C[st] * h, tmp, K[st], n)) { status = FIELD_FAILED; goto done; }
-            }
-            for (int i = 0; i < n; ++i) {
-                double b = 0;
-                for (int j = 0; j < 6; ++j) b += RK_B[j] * K[j][i];
-                yn[i] = y[i] + h * b;
-            }
-            if (rhs(&s, t_new, yn, K[6], n)) { status = FIELD_FAILED; goto done; }
-            double e2 = 0;
-            for (int i = 0; i < n; ++i) {
-                scale[i] = atol[i] + fmax(fabs(y[i]), fabs(yn[i])) * rtol[i];
-                double e = 0;
-                for (int j = 0; j < 7; ++j) e += RK_E[j] * K[j][i];
-                e *= h / scale[i];
-                e2 += e * e;
-            }
-            const double en = sqrt(e2 / n);
-            if (en < 1.0) {
-                double factor = en == 0.0 ? 10.0 : fmin(10.0, 0.9 * pow(en, -0.2));
-                if (step_rejected) factor = fmin(1.0, factor);
-                h_abs *= factor;
-                accepted = 1;
-            } else {
-                h_abs *= fmax(0.2, 0.9 * pow(en, -0.2));
-                step_rejected = 1;
-                ++nrej;
-            }
-        }
-        if (cap > 0) {
-            if (nrec >= cap) { status = RECORD_FULL; goto done; }
-            record_step(rec + (int64_t)REC45 * nrec, t, h, y, yn, (const double (*)[NMAX])K, 7);
-            ++nrec;
-        }
-        ++nacc;
-        t = t_new;
-        memcpy(y, yn, (size_t)n * sizeof(double));
-        memcpy(K[0], K[6], (size_t)n * sizeof(double)); /* FSAL */
-        info[4] = h;
-    }
-done:
-    info[0] = (double)s.nfev; info[1] = (double)nacc; info[2] = (double)nrej; info[3] = (double)nrec;
-    info[5] = t;
-    return status;
-}
