@@ -25,7 +25,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 _HERE = Path(__file__).resolve().parent
-_SOURCES = ("_polyhedral.c", "_kernel.h")
+_SOURCES = ("_polyhedral.c", "_kernel.h", "_mvec.h")
 _FLAG_SETS = (
     ["-O3", "-march=native", "-fno-math-errno", "-fopenmp"],
     ["-O3", "-fno-math-errno", "-fopenmp"],

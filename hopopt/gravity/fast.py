@@ -114,7 +114,7 @@ _MAX_DEPTH = 200  # the C traversal stack holds 256 nodes
 
 @lru_cache(maxsize=1)
 def _load():
-    lib = load_library("fast", ("_fast.c",))
+    lib = load_library("fast", ("_fast.c", "_mvec.h"))
     if lib is None:
         return None
     f = lib.hopopt_fast_eval
