@@ -98,10 +98,7 @@ class SurfaceQuery:
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points (m, 3), distances (m,) [m] and facet indices (m,)."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
-        m = len(p)
-        dc, idx = self._stree.query(p, k=self.k)
-        idx = self._owner[idx.reshape(m, self.k)]
-        dc = dc.reshape(m, self.k)
+        dc, idx = self._candidates(p, self.k)
         best_pt, best_d, best_f = self._best(p, idx)
         # exactness: any facet closer than best_d has a search point within best_d + circum
         todo = np.nonzero(dc[:, -1] < best_d + self.circum)[0]
@@ -114,6 +111,12 @@ class SurfaceQuery:
             if d[0] < best_d[i]:
                 best_pt[i], best_d[i], best_f[i] = q[0], d[0], f[0]
         return best_pt, best_d, best_f
+
+    def _candidates(self, p: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (m, k) [m] of the k nearest search points to points (m, 3), and their facets (m, k)."""
+        k = min(k, len(self._spts))
+        dc, idx = self._stree.query(p, k=k)
+        return dc.reshape(len(p), k), self._owner[idx.reshape(len(p), k)]
 
     def _best(self, p: np.ndarray, idx: np.ndarray):
         m, k = idx.shape
@@ -145,9 +148,7 @@ class SurfaceQuery:
 
 def _distance_bounds(query: SurfaceQuery, p: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Upper and lower bounds (m,) [m] on the distance from points (m, 3) to the surface."""
-    k = min(k, len(query._spts))
-    dc, idx = query._stree.query(p, k=k)
-    dc, idx = dc.reshape(len(p), k), query._owner[idx.reshape(len(p), k)]
+    dc, idx = query._candidates(p, k)
     _, ub, _ = query._best(p, idx)
     # facets beyond the k candidates have centroids at least dc[:, -1] away
     return ub, np.maximum(np.minimum(ub, dc[:, -1] - query.circum), 0.0)
@@ -169,9 +170,8 @@ def min_signed_height(query: SurfaceQuery, points: np.ndarray) -> tuple[float, i
     ub, lb = _distance_bounds(query, p, query.k)
     # a second, wider vectorised round for the points that could be the minimum
     again = np.flatnonzero(lb < ub.min())
-    kk = min(8 * query.k, len(query._spts))
-    if len(again) and kk > query.k:
-        ub[again], lb[again] = _distance_bounds(query, p[again], kk)
+    if len(again) and len(query._spts) > query.k:
+        ub[again], lb[again] = _distance_bounds(query, p[again], 8 * query.k)
     inside = np.asarray(query.mesh.contains(p), dtype=bool)
     if inside.any():  # the deepest inside point: the largest distance among inside points
         ii = np.flatnonzero(inside)
