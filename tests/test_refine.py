@@ -263,3 +263,25 @@ def test_itokawa_scp_beats_seed(itokawa_1k):
     assert res.success, res.message
     assert res.total_dv < 0.95 * sum(h.delta_v for h in seed)
     assert all(h.admissible and h.fidelity == "exact" for h in res.hops)
+
+
+def test_batch_gravity_callback_values_and_block_jacobian():
+    """The rk4_graph integrator's batched gravity callback: g of every point, and its Jacobian the
+    block-diagonal of the analytic tensors."""
+    import casadi as ca
+
+    from hopopt.planning.refine import _BatchGravity
+
+    b = bodies.sphere(100.0, 3).with_gravity("exact")
+    R = np.array([[150.0, 10, 5], [0, 160, 20], [-170, 5, 0], [30, 40, 180]]).T
+    bg = _BatchGravity(b.gravity, R.shape[1])
+    np.testing.assert_allclose(np.asarray(bg.fn(R)), b.gravity.evaluate(R.T).acceleration.T, rtol=1e-14)
+    x = ca.MX.sym("x", 3, R.shape[1])
+    J = np.asarray(ca.Function("J", [x], [ca.jacobian(bg.fn(x), x)])(R))
+    T = b.gravity.evaluate(R.T, True).gradient
+    for i in range(R.shape[1]):
+        np.testing.assert_allclose(J[3 * i:3 * i + 3, 3 * i:3 * i + 3], T[i], rtol=1e-14, atol=1e-20)
+        J[3 * i:3 * i + 3, 3 * i:3 * i + 3] = 0.0
+    assert np.abs(J).max() == 0.0
+    with pytest.raises(RuntimeError, match="non-finite"):
+        bg.fn(np.full((3, R.shape[1]), np.nan))

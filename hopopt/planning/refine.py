@@ -38,6 +38,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -289,6 +290,58 @@ def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop,
 
 
 # ---------------------------------------------------------------------- CasADi transcription
+@lru_cache(maxsize=1)
+def _callback_classes():
+    """(Fixed, Named): ``casadi.Callback`` bases with fixed input/output sparsities.
+
+    ``Fixed(name, opts, keep, sp_in, sp_out, jacobian=None)`` appends itself to ``keep`` (CasADi
+    holds no Python reference) and constructs; ``jacobian(name, inames, onames, opts)``, when given,
+    builds its Jacobian callback (with ``enable_fd`` set, as CasADi's derivative checks need).
+    ``Named`` adds input/output names. Subclasses implement ``eval``.
+    """
+    import casadi as ca
+
+    class Fixed(ca.Callback):
+        def __init__(self, name, opts, keep, sp_in, sp_out, jacobian=None):
+            ca.Callback.__init__(self)
+            self._sp_in, self._sp_out, self._jac = list(sp_in), list(sp_out), jacobian
+            keep.append(self)
+            self.construct(name, opts)
+
+        def get_n_in(self):
+            return len(self._sp_in)
+
+        def get_n_out(self):
+            return len(self._sp_out)
+
+        def get_sparsity_in(self, i):
+            return self._sp_in[i]
+
+        def get_sparsity_out(self, i):
+            return self._sp_out[i]
+
+        def has_jacobian(self):
+            return self._jac is not None
+
+        def get_jacobian(self, name, inames, onames, opts):
+            opts = dict(opts)
+            opts["enable_fd"] = True
+            return self._jac(name, inames, onames, opts)
+
+    class Named(Fixed):
+        def __init__(self, name, opts, keep, sp_in, sp_out, names_in, names_out, jacobian=None):
+            self._names_in, self._names_out = list(names_in), list(names_out)
+            Fixed.__init__(self, name, opts, keep, sp_in, sp_out, jacobian)
+
+        def get_name_in(self, i):
+            return self._names_in[i]
+
+        def get_name_out(self, i):
+            return self._names_out[i]
+
+    return Fixed, Named
+
+
 class _BatchGravity:
     """CasADi callback g(R) for many points at once: R (3, n) [m] -> g (3, n) [m/s^2].
 
@@ -305,65 +358,28 @@ class _BatchGravity:
         keep: list = []
         self.keep = keep
 
-        class Jac(ca.Callback):
-            def __init__(self, name, opts):
-                ca.Callback.__init__(self)
-                keep.append(self)
-                rows = np.repeat(np.arange(3 * n).reshape(n, 3), 3, axis=0).reshape(-1)
-                cols = np.repeat(np.arange(3 * n), 3)
-                self._sp = ca.Sparsity.triplet(3 * n, 3 * n, rows.tolist(), cols.tolist())
-                self.construct(name, opts)
+        Fixed, _ = _callback_classes()
+        rows = np.repeat(np.arange(3 * n).reshape(n, 3), 3, axis=0).reshape(-1)
+        cols = np.repeat(np.arange(3 * n), 3)
+        sp_t = ca.Sparsity.triplet(3 * n, 3 * n, rows.tolist(), cols.tolist())
 
-            def get_n_in(self):
-                return 2
-
-            def get_n_out(self):
-                return 1
-
-            def get_sparsity_in(self, i):
-                return ca.Sparsity.dense(3, n) if i == 0 else ca.Sparsity(3, n)
-
-            def get_sparsity_out(self, i):
-                return self._sp
-
+        class Jac(Fixed):
             def eval(self, arg):
                 r = np.asarray(arg[0]).T.copy()
                 T = model.evaluate(r, True).gradient
-                return [ca.DM(self._sp, T.reshape(-1))]
+                return [ca.DM(sp_t, T.reshape(-1))]
 
-        class Field(ca.Callback):
-            def __init__(self, name, opts):
-                ca.Callback.__init__(self)
-                keep.append(self)
-                self.construct(name, opts)
-
-            def get_n_in(self):
-                return 1
-
-            def get_n_out(self):
-                return 1
-
-            def get_sparsity_in(self, i):
-                return ca.Sparsity.dense(3, n)
-
-            def get_sparsity_out(self, i):
-                return ca.Sparsity.dense(3, n)
-
+        class Field(Fixed):
             def eval(self, arg):
                 r = np.asarray(arg[0]).T.copy()
                 if not np.all(np.isfinite(r)):
                     raise ValueError("non-finite point in the gravity callback")
                 return [ca.DM(model.evaluate(r, False).acceleration.T)]
 
-            def has_jacobian(self):
-                return True
+        def jacobian(name, inames, onames, opts):
+            return Jac(name, opts, keep, [ca.Sparsity.dense(3, n), ca.Sparsity(3, n)], [sp_t])
 
-            def get_jacobian(self, name, inames, onames, opts):
-                opts = dict(opts)
-                opts["enable_fd"] = True
-                return Jac(name, opts)
-
-        self.fn = Field("batch_gravity", {})
+        self.fn = Field("batch_gravity", {}, keep, [ca.Sparsity.dense(3, n)], [ca.Sparsity.dense(3, n)], jacobian)
 
 
 def _rk4_function(body, n: int, n_sub: int):
@@ -463,74 +479,25 @@ def _rk4_callback_function(body, n: int, n_sub: int):
             raise ValueError("non-finite state or interval length in the RK4 callback")
         return X, dt
 
-    class Jac(ca.Callback):
-        def __init__(self, name, inames, onames, opts):
-            ca.Callback.__init__(self)
-            keep.append(self)
-            self._in, self._on = list(inames), list(onames)
-            self.construct(name, opts)
+    _, Named = _callback_classes()
+    sp_in = [ca.Sparsity.dense(6, n), ca.Sparsity.dense(1, n)]
 
-        def get_n_in(self):
-            return 3
-
-        def get_n_out(self):
-            return 2
-
-        def get_name_in(self, i):
-            return self._in[i]
-
-        def get_name_out(self, i):
-            return self._on[i]
-
-        def get_sparsity_in(self, i):
-            return [ca.Sparsity.dense(6, n), ca.Sparsity.dense(1, n), ca.Sparsity(6, n)][i]
-
-        def get_sparsity_out(self, i):
-            return sp_x if i == 0 else sp_t
-
+    class Jac(Named):
         def eval(self, arg):
             X, dt = unpack(arg)
             _, S = _rk4_numeric(model, w, n_sub, X, dt, True)
             return [ca.DM(sp_x, S[:, :, :6].transpose(0, 2, 1).reshape(-1)), ca.DM(sp_t, S[:, :, 6].reshape(-1))]
 
-    class Step(ca.Callback):
-        def __init__(self, name, opts):
-            ca.Callback.__init__(self)
-            keep.append(self)
-            self.construct(name, opts)
-
-        def get_n_in(self):
-            return 2
-
-        def get_n_out(self):
-            return 1
-
-        def get_name_in(self, i):
-            return ["x", "dt"][i]
-
-        def get_name_out(self, i):
-            return "xf"
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.dense(6, n) if i == 0 else ca.Sparsity.dense(1, n)
-
-        def get_sparsity_out(self, i):
-            return ca.Sparsity.dense(6, n)
-
+    class Step(Named):
         def eval(self, arg):
             X, dt = unpack(arg)
             Y, _ = _rk4_numeric(model, w, n_sub, X, dt, False)
             return [ca.DM(Y.T)]
 
-        def has_jacobian(self):
-            return True
+    def jacobian(name, inames, onames, opts):
+        return Jac(name, opts, keep, sp_in + [ca.Sparsity(6, n)], [sp_x, sp_t], inames, onames)
 
-        def get_jacobian(self, name, inames, onames, opts):
-            opts = dict(opts)
-            opts["enable_fd"] = True
-            return Jac(name, inames, onames, opts)
-
-    cb = Step("hop_intervals_rk4cb", {})
+    cb = Step("hop_intervals_rk4cb", {}, keep, sp_in, [ca.Sparsity.dense(6, n)], ["x", "dt"], ["xf"], jacobian)
     return cb, keep
 
 
