@@ -224,8 +224,7 @@ def _fast_available() -> bool:
     return _load() is not None
 
 
-def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, max_polish, nodes, disturbance,
-            method):
+def _polish(body, polish_body, r0, rf, tof, v, traj, rtol_p, polish_tol, max_polish, nodes, disturbance, method):
     """Polish launch velocity ``v`` (converged on ``body``) on ``polish_body``'s field; see :func:`solve_hop`.
 
     Returns (v, trajectory on the polish field, its miss, Newton steps taken, misses on the polish field).
@@ -261,19 +260,17 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol, rtol_p, polish_tol, m
                 break
             v = v + np.linalg.solve(J, dr)
             steps += 1
-    tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance, method=method)
-    dr_p = rf - tr_p.final_state[:3]
-    miss_p = float(np.linalg.norm(dr_p))
-    hist = [miss_p]
+    hist = []
     n_exact = 0
-    while miss_p > polish_tol and n_exact < max_polish:
-        n_exact += 1
-        v = v + np.linalg.solve(J, dr_p)
+    while True:  # check on the polish field; Newton steps with the last STM while it misses
         tr_p = propagate(polish_body, r0, v, tof, rtol=rtol_p, disturbance=disturbance, method=method)
         dr_p = rf - tr_p.final_state[:3]
         miss_p = float(np.linalg.norm(dr_p))
         hist.append(miss_p)
-    return v, tr_p, miss_p, steps + n_exact, hist
+        if miss_p <= polish_tol or n_exact >= max_polish:
+            return v, tr_p, miss_p, steps + n_exact, hist
+        n_exact += 1
+        v = v + np.linalg.solve(J, dr_p)
 
 
 def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25,
@@ -465,7 +462,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     if ok and polish_with is not None:
         pol_model = polish_with.gravity
         pe0 = getattr(pol_model, "evaluations", 0)
-        v, tr_p, miss_p, n_polish, pol_hist = _polish(body, polish_with, r0, rf, tof, v, traj, rtol, rtol_polish,
+        v, tr_p, miss_p, n_polish, pol_hist = _polish(body, polish_with, r0, rf, tof, v, traj, rtol_polish,
                                                       polish_tol, max_polish, polish_nodes, disturbance, method)
         history.extend(pol_hist)
         traj, miss = tr_p, miss_p
