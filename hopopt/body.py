@@ -53,6 +53,10 @@ def _check_mesh(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     return mesh
 
 
+#: cached properties that depend only on the mesh (and density), shared by with_gravity's bodies
+_MESH_CACHES = ("volume", "center_of_mass", "normal_radius", "radius", "surface")
+
+
 class Body:
     """A constant-density small body rotating uniformly about its body +z axis.
 
@@ -152,8 +156,13 @@ class Body:
             model = FastGravity(self, **options)
         else:
             raise ValueError(f"kind={kind!r}: use 'exact', 'fast', 'point_mass' or a GravityModel")
-        return Body(self.mesh, self.density, self.rotation_period, name=self.name, gravity=model,
-                    validate=False)
+        out = Body(self.mesh, self.density, self.rotation_period, name=self.name, gravity=model, validate=False)
+        # the mesh is shared: so are whatever of its derived quantities this body has computed already
+        # (the surface query's trees take ~50 ms to build on the full Itokawa model)
+        for key in _MESH_CACHES:
+            if key in self.__dict__:
+                out.__dict__[key] = self.__dict__[key]
+        return out
 
     # ------------------------------------------------------------------ properties
     @property

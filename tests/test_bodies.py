@@ -264,3 +264,15 @@ def test_nonfinite_point_to_potential(point):
 def test_bad_point_shape():
     with pytest.raises(ValueError, match="shape"):
         bodies.sphere(100.0, 1).potential([1.0, 2.0])
+
+
+def test_with_gravity_shares_mesh_derived_caches():
+    """Bodies from with_gravity share the mesh, so they reuse its computed surface query and sizes."""
+    b = bodies.sphere(100.0, subdivisions=2)
+    sq, r = b.surface, b.radius
+    f = b.with_gravity("point_mass")
+    assert f.surface is sq and f.radius == r
+    assert f.gravity.name == "point_mass" and b.gravity.name == "exact"
+    fresh = bodies.sphere(100.0, subdivisions=2).with_gravity("point_mass")
+    assert "surface" not in fresh.__dict__  # nothing computed, nothing shared
+    assert fresh.surface is not sq
