@@ -163,12 +163,12 @@ def _resolve_search_body(body, search_body):
     if search_body is None:
         if body.gravity.name == "exact":
             try:
-                return body.with_gravity("fast")
+                return body.fast  # built once per body and shared with solve_hop's fast start
             except Exception as exc:  # noqa: BLE001 - optional module: fall back to the exact field
                 log.info("fast field unavailable (%s); searching on the exact field", exc)
         return body
     if isinstance(search_body, str):
-        return body.with_gravity(search_body)
+        return body.fast if search_body == "fast" else body.with_gravity(search_body)
     return search_body
 
 
@@ -385,7 +385,7 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
         fast = search
     elif vb.gravity.name == "exact":
         try:
-            fast = vb.with_gravity("fast")
+            fast = vb.fast
         except Exception as exc:  # noqa: BLE001
             log.info("fast field unavailable for the final solve (%s)", exc)
 
