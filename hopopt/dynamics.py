@@ -233,7 +233,7 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
         atol = rt * scale
     atol = np.broadcast_to(np.asarray(atol, dtype=float), y0.shape)
     dist_const, table = None, None
-    if disturbance is not None and hasattr(disturbance, "c") and hasattr(disturbance, "x"):
+    if is_piecewise_cubic(disturbance):
         from ._propagator import TimeTable
         table = disturbance if isinstance(disturbance, TimeTable) else TimeTable(disturbance)
         disturbance = table
@@ -272,6 +272,11 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
     return traj
 
 
+def is_piecewise_cubic(disturbance) -> bool:
+    """Whether a disturbance is a tabulated d(t) (``scipy.interpolate.PPoly`` or :class:`TimeTable`), called d(t)."""
+    return disturbance is not None and hasattr(disturbance, "c") and hasattr(disturbance, "x")
+
+
 def _constant(d: np.ndarray) -> Callable:
     def disturbance(t, r, v):
         return d
@@ -280,7 +285,7 @@ def _constant(d: np.ndarray) -> Callable:
 
 def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, table, dist_ok, method, t_eval, first_step,
                         required):
-    """The compiled DOP853 arc, or None when it does not apply (then SciPy runs)."""
+    """The compiled DOP853 / RK45 arc, or None when it does not apply (then SciPy runs)."""
     from ._propagator import DenseOutput, compiled_field, propagate_compiled
 
     field = compiled_field(model) if (method in ("DOP853", "RK45") and t_eval is None and dist_ok) else None
@@ -298,7 +303,7 @@ def _propagate_compiled(model, w, y0, tof, rt, atol, stm, dist, table, dist_ok, 
         if required:
             raise ValueError(f"the compiled integrator could not evaluate the field at t = {info[5]:.6g} s; "
                              "use engine='auto'")
-        log.debug("compiled DOP853: field failed at t = %.6g s, falling back to SciPy", info[5])
+        log.debug("compiled %s: field failed at t = %.6g s, falling back to SciPy", method, info[5])
         return None
     t = np.append(rec[:, 0], info[5]) if len(rec) else np.array([0.0])
     states = np.vstack([rec[:, 2:8], y[None, :6]]) if len(rec) else y0[None, :6].copy()

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._validate import as_points, positive
-from .dynamics import Trajectory, propagate, sample_arc
+from .dynamics import Trajectory, is_piecewise_cubic, propagate, sample_arc
 from .geometry import local_normals, min_signed_height
 
 log = logging.getLogger(__name__)
@@ -240,12 +240,12 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol_p, polish_tol, max_pol
         corr = CubicSpline(tk, dg)
         if disturbance is None:
             dist = corr
-        elif callable(disturbance) and not hasattr(disturbance, "c"):
-            def dist(t, r, vel):
-                return corr(t) + disturbance(t, r, vel)
-        elif hasattr(disturbance, "c"):
+        elif is_piecewise_cubic(disturbance):
             def dist(t, r, vel):
                 return corr(t) + disturbance(t)
+        elif callable(disturbance):
+            def dist(t, r, vel):
+                return corr(t) + disturbance(t, r, vel)
         else:  # a constant: fold it into the spline's constant term
             corr.c[-1] += np.asarray(disturbance, dtype=float)
             dist = corr
