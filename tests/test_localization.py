@@ -87,6 +87,89 @@ def test_icp_with_1cm_noise_stays_within_bound(method, axis, angle, shift, seed)
     assert np.all(np.isfinite(sd)) and sd[3:].max() < 5e-3
 
 
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("offset", [5_000.0, 20_000.0])
+def test_icp_exact_far_from_the_origin(method, offset):
+    """Issue 15 class 1: clouds 5-20 km from the origin (Eros body-frame scale), 0.5 deg about the cloud.
+
+    Before the problem was centred, gicp and point_to_plane reported converged=True with 0.16 deg
+    instead of 0.5 deg, 6.5 cm rmse and 41 m translation error (the normal matrix about the
+    origin has a condition number ~|x|^2 / spread^2 and the rotation was truncated); point_to_point
+    was exact. Every objective must now be as exact as near the origin.
+    """
+    u = np.array([1.0, 0.3, 0.1]) / np.linalg.norm([1.0, 0.3, 0.1])
+    tgt = TERRAIN + offset * u
+    c = tgt.mean(axis=0)
+    axis = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
+    R = so3_exp(np.deg2rad(0.5) * axis)
+    t = c - R @ c + np.array([0.2, -0.1, 0.05])  # 0.5 deg about the cloud centre plus a 23 cm shift
+    res = icp(_apply_inverse(tgt, R, t), tgt, method=method)
+    assert res.converged, res.message
+    assert np.rad2deg(rotation_angle(res.R)) == pytest.approx(0.5, abs=1e-6)
+    assert np.rad2deg(rotation_angle(res.R @ R.T)) < 1e-6
+    assert np.linalg.norm(res.t - t) < 1e-6
+    assert res.rmse < 1e-6
+    assert not res.degenerate
+    assert np.all(np.isfinite(res.covariance))
+
+
+def _plane_scene(n=3000, seed=0, size=10.0, noise=0.0):
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-size, size, (n, 2))
+    return np.c_[xy, noise * rng.normal(size=n)]
+
+
+@pytest.mark.parametrize("method", ["point_to_plane", "gicp"])
+@pytest.mark.parametrize("noise", [0.0, 0.01])
+def test_planar_scene_reports_degeneracy_not_a_zero_translation(method, noise):
+    """Issue 15 class 2: on a plane the in-plane translation (and the rotation about the normal) is unobservable.
+
+    Before: point_to_plane returned converged=True with t = 0 against a 0.1 m in-plane truth. Now the
+    result is converged=False with degenerate=True, names the three free directions, holds them at
+    the initial guess and still measures what the plane does constrain (height, tilts).
+    """
+    tgt = _plane_scene(noise=noise)
+    t_true = np.array([0.1, 0.0, 0.05])
+    R_true = so3_exp([np.deg2rad(0.3), 0.0, 0.0])  # a tilt: observable
+    src = _apply_inverse(tgt, R_true, t_true) + (np.random.default_rng(5).normal(0, noise, tgt.shape) if noise else 0)
+    res = icp(src, tgt, method=method, voxel_size=0.5)
+    assert not res.converged and not res.success
+    assert res.degenerate and res.status == "degenerate"
+    assert "degenerate" in res.message and "translation along" in res.message and "rotation about" in res.message
+    assert len(res.unobservable) == 3
+    # the unobservable directions are the in-plane translations and the rotation about z
+    U = res.unobservable
+    for k in (2, 3, 4):  # rotation about z, translations along x and y: in the span of U
+        assert np.linalg.norm(U @ np.eye(6)[k]) > 0.99, (k, U)
+    for k in (0, 1, 5):  # tilts and height: not
+        assert np.linalg.norm(U @ np.eye(6)[k]) < 0.05, (k, U)
+    # held at the initial guess (identity, up to the tilt about the cloud centre) along them, measured
+    # along the others
+    assert abs(res.t[0]) < 1e-3 and abs(res.t[1]) < 1e-3  # truth 0.1 m: not measured, not fitted to noise
+    assert res.t[2] == pytest.approx(0.05, abs=3e-3)
+    w = so3_log(res.R)
+    assert w[0] == pytest.approx(np.deg2rad(0.3), abs=2e-4) and abs(w[2]) < 1e-4  # 5.2e-3 rad tilt measured
+    # the covariance says the free directions are not known
+    assert res.covariance[3, 3] > 1e3 and res.covariance[4, 4] > 1e3 and res.covariance[5, 5] < 1e-3
+
+
+def test_textured_scene_is_not_degenerate():
+    """The degeneracy check does not fire where every motion is observed (the synthetic terrain)."""
+    R, t = so3_exp([0.02, -0.01, 0.05]), np.array([0.2, -0.1, 0.05])
+    for method in METHODS:
+        res = icp(_apply_inverse(TERRAIN, R, t), TERRAIN, method=method)
+        assert res.converged and res.status == "converged" and not res.degenerate, (method, res.message)
+        assert res.observability.min() > 5 * 5e-4
+
+
+def test_point_to_point_on_a_plane_is_flagged_too():
+    """point_to_point 'fits' sliding on a plane to the sampling pattern only: flagged, not converged."""
+    tgt = _plane_scene()
+    res = icp(_apply_inverse(tgt, np.eye(3), np.array([0.1, 0.0, 0.0])), tgt, method="point_to_point")
+    assert res.degenerate and not res.converged
+    assert "sampling pattern" in res.message
+
+
 def test_kabsch_reflection_fix():
     """A planar cloud admits a reflection with the same SVD fit; the fix must return a rotation."""
     rng = np.random.default_rng(3)
@@ -259,9 +342,14 @@ def _line_propagate(body, r0, v0, tof, **_):
     return _LineArc(r0, v0, tof)
 
 
-def test_track_hop_with_stand_in_arc_and_spinning_sensor():
-    """Estimator mechanics on a straight 'hop' over a bumpy body: launch error, spinning sensor, keyframes."""
-    body = bodies.itokawa_like(subdivisions=4)
+def test_track_hop_with_stand_in_arc_and_spinning_sensor(itokawa_4k):
+    """Estimator mechanics on a straight 'hop' over the real terrain: launch error, spinning sensor, keyframes.
+
+    (This ran on the generated ``itokawa_like`` body until issue 15: its flat 13 m facets leave the
+    scan matching degenerate, which the tracker now reports as success=False; see
+    test_track_hop_on_a_featureless_body_reports_degeneracy.)
+    """
+    body = itokawa_4k
     pos, R = _scan_pose(body, seed=5, altitude=15.0)
     n = R[:, 2]
     v = R[:, 0] * 0.5
@@ -277,9 +365,9 @@ def test_track_hop_with_stand_in_arc_and_spinning_sensor():
     dev = np.linalg.norm(res.true_positions - res.planned_positions, axis=1)
     assert 0.5 < dev[-1] < 1.2
     assert np.isclose(np.linalg.norm(res.v0_true), 0.5 * 1.02) or np.isclose(np.linalg.norm(res.v0_true), 0.5 * 0.98)
-    # the generated body is smooth (superellipsoid lobes): sliding along it is constrained only by
-    # its curvature, so the bound is looser than on the real model; a wrong frame composition gives metres
+    # a wrong frame composition gives metres
     assert res.max_error < 0.3
+    assert not res.pair_degenerate.any() and np.all(np.isfinite(res.position_sd))
     assert res.keyframes.sum() >= 3
     assert np.all(res.attitude_errors < np.deg2rad(0.2))
     assert abs(n @ res.true_positions[0] - n @ pos) < 1e-12
@@ -294,6 +382,38 @@ def test_track_hop_rejects_bad_input():
         track_hop(body, SimpleNamespace(r0=[0, 0, 110.0], tof=10.0), propagate_fn=_line_propagate)
     with pytest.raises(ValueError, match="prior="):
         track_hop(body, hop, prior="truth", propagate_fn=_line_propagate)
+
+
+def _featureless_hop(duration=60.0):
+    """Issue 15's scenario: a 20 m hop (tof 294 s) on the generated itokawa_like body, tracked at defaults."""
+    b = bodies.itokawa_like()
+    r0, _, _ = b.closest_point(np.array([-183.3, 45.81, 70.15]))
+    n0 = b.surface_normal(r0)
+    d = np.array([1.0, 0.0, 0.0]) - n0 * n0[0]
+    rf, _, _ = b.closest_point(r0 + 20.0 * d / np.linalg.norm(d))
+    hop = _solve_hop()(b, r0, rf, 294.0, on_failure="raise")
+    return b, hop, track_hop(b, hop, seed=0, duration=duration)
+
+
+def test_track_hop_on_a_featureless_body_reports_degeneracy():
+    """Issue 15 class 2: on itokawa_like a 20 m hop at defaults said success=True, every registration
+    "converged", while the error grew linearly (to 0.34 m in this minute, 2-9 m over whole hops): one
+    flat facet in view leaves the sliding directions unobservable and ICP fitted them to the scan
+    pattern, which moves with the sensor (zero motion). Now: success=False naming the degeneracy, the
+    unobserved directions follow the motion prior, the observed ones (height) the scans, so the
+    estimate beats flying the plan blind.
+    """
+    b, hop, res = _featureless_hop()
+    assert not res.success
+    assert "degenerate" in res.message and "not bounded by the measurements" in res.message
+    assert res.stats["degenerate"] > 0 and res.pair_degenerate.sum() == res.stats["degenerate"]
+    assert np.nanmax(res.pair_observability[res.pair_degenerate]) < 5e-4
+    assert not np.isfinite(res.position_sd[-1])
+    plan_dev = np.linalg.norm(res.true_positions - res.planned_positions, axis=1)
+    assert res.max_error < plan_dev.max(), (res.max_error, plan_dev.max())
+    # the height above the facet is measured: centimetres, not the decimetres of the plan error
+    n0 = b.surface_normal(hop.r0)
+    assert np.abs(res.axis_errors @ n0).max() < 0.02
 
 
 def _solve_hop():

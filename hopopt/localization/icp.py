@@ -59,6 +59,15 @@ KERNELS = ("none", "cauchy", "tukey", "huber")
 DEFAULT_METHOD = "gicp"
 #: Segal et al.'s plane covariance ratio (normal / tangential variance).
 GICP_EPSILON = 1e-3
+#: Default :func:`icp` ``degeneracy_threshold``: smallest eigenvalue of the normalised plane information
+#: (see :func:`observability`) for a direction to count as observed. Measured: scans from a 20 m hop over
+#: the flat facets of ``itokawa_like`` give 2e-6...3e-4 in their three sliding directions (two in-plane
+#: translations, the rotation about the normal); the 113 registrations of the Figure 3 hop over the 4k
+#: Gaskell Itokawa model have a smallest eigenvalue of 2.5e-3...1e-2 (median 5.4e-3).
+DEGENERACY_THRESHOLD = 5e-4
+#: Variance [m^2, in the scaled coordinates of :func:`observability`] reported in ICPResult.covariance along
+#: an unobservable direction: a 100 m 1-sigma, i.e. unknown (finite, so the observed block stays usable).
+UNOBSERVABLE_VARIANCE = 1e4
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -264,6 +273,62 @@ def _check_transform(T) -> np.ndarray:
     return T
 
 
+def observability(points, normals, center=None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Normalised information of the plane constraints of matched points: which rigid motions are observed.
+
+    Each correspondence on a plane with unit normal ``n`` at ``p`` constrains the motion along
+    ``J = [((p - c) x n) / L, n]`` (a small rotation ``w`` about ``c`` and translation ``dt``,
+    rotation scaled by the RMS radius ``L`` of the points about ``c`` so both halves are lengths).
+    The matrix ``M = mean(J^T J)`` has trace 1 per unit normal (translations) plus the rotational
+    part; an eigenvalue near 0 is a direction the scene does not constrain: a plane leaves two
+    translations and the rotation about its normal free, a cylinder its axis (Zhang, Kaess & Singh
+    2016, "On degeneracy of optimization-based state estimation problems").
+
+    Parameters
+    ----------
+    points : (n, 3) float [m]
+        Matched points (source after the transform, or target points).
+    normals : (n, 3) float
+        Unit plane normals at the points.
+    center : (3,) float [m], optional
+        Linearisation centre, default the centroid of ``points``.
+
+    Returns
+    -------
+    eigenvalues : (6,) float
+        Ascending eigenvalues of ``M`` (dimensionless).
+    eigenvectors : (6, 6) float
+        Column ``k`` is the direction of eigenvalue ``k`` in the scaled coordinates
+        ``(L w [m], dt [m])``.
+    L : float [m]
+        The scale of the rotation part.
+    """
+    p = np.asarray(points, dtype=float)
+    n = np.asarray(normals, dtype=float)
+    if len(p) == 0:
+        return np.zeros(6), np.eye(6), 1.0
+    c = p.mean(axis=0) if center is None else np.asarray(center, dtype=float)
+    q = p - c
+    L = float(np.sqrt(np.mean(np.sum(q * q, axis=1)))) or 1.0
+    J = np.hstack([np.cross(q, n) / L, n])
+    ev, V = np.linalg.eigh(J.T @ J / len(p))
+    return ev, V, L
+
+
+def _describe_directions(V: np.ndarray) -> str:
+    """Text of unobservable directions (columns of V in scaled (L w, dt) coordinates)."""
+    parts = []
+    for v in V.T:
+        rot, tr = v[:3], v[3:]
+        if np.linalg.norm(tr) >= np.linalg.norm(rot):
+            u = tr / np.linalg.norm(tr)
+            parts.append("translation along [" + ", ".join(f"{x:.2f}" for x in u) + "]")
+        else:
+            u = rot / np.linalg.norm(rot)
+            parts.append("rotation about [" + ", ".join(f"{x:.2f}" for x in u) + "]")
+    return ", ".join(parts)
+
+
 # ---------------------------------------------------------------------------------------------- result
 @dataclass
 class ICPResult:
@@ -287,8 +352,8 @@ class ICPResult:
     message : str
     covariance : (6, 6) float
         Covariance of the estimate, ordered (rotation vector [rad], translation [m]) of a small
-        left perturbation ``T_true = Exp(delta) T``; residual variance from the fit. NaN-free; a
-        degenerate direction shows as a very large variance.
+        left perturbation ``T_true = Exp(delta) T`` about the origin; residual variance from the fit.
+        NaN-free; an unobservable direction (``degenerate``) gets :data:`UNOBSERVABLE_VARIANCE`.
     wall_time : float [s]
     method : str
     n_source, n_target : int
@@ -297,6 +362,24 @@ class ICPResult:
     final_gate : float [m]
     history : list of float
         Inlier RMSE per iteration [m].
+    degenerate : bool
+        Some rigid motion is not constrained by the matched geometry (an eigenvalue of the
+        normalised plane information, :func:`observability`, below ``degeneracy_threshold``):
+        the estimate along ``unobservable`` is the initial guess, not a measurement, and
+        ``converged`` is False.
+    observability : (6,) float
+        Ascending eigenvalues of the normalised plane information at the solution.
+    unobservable : (k, 6) float
+        Unit directions not observed, in the left perturbation (rotation vector [rad] about
+        ``center``, translation [m]) with the rotation part scaled by ``observability_scale``.
+    center : (3,) float [m]
+        Centre of the linearisation (the target centroid): the problem is solved in coordinates
+        centred there, so clouds far from the origin are as well conditioned as near it.
+    observability_scale : float [m]
+        RMS radius of the matched points about their centroid (the rotation scale).
+    status : str
+        ``"converged"``, ``"degenerate"`` (converged along the observed directions only),
+        ``"max_iterations"``, ``"no_overlap"``, ``"low_fitness"`` or ``"moved_too_far"``.
     """
 
     R: np.ndarray
@@ -315,6 +398,12 @@ class ICPResult:
     n_inliers: int = 0
     final_gate: float = float("nan")
     history: list = field(default_factory=list, repr=False)
+    degenerate: bool = False
+    observability: np.ndarray = field(default_factory=lambda: np.full(6, np.nan), repr=False)
+    unobservable: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)), repr=False)
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
+    observability_scale: float = float("nan")
+    status: str = ""
 
     @property
     def success(self) -> bool:
@@ -387,15 +476,27 @@ def _step_point_to_point(src, q, w):
     return R, mq - R @ mp
 
 
-def _solve6(H, g):
-    """Solve H x = g for the 6-vector update; least squares if H is (near) singular."""
-    try:
-        c = np.linalg.cond(H)
-    except np.linalg.LinAlgError:  # pragma: no cover
-        c = np.inf
-    if np.isfinite(c) and c < 1e12:
-        return np.linalg.solve(H, g), False
-    return np.linalg.lstsq(H, g, rcond=1e-12)[0], True
+def _solve_observable(H, g, D, V_obs):
+    """Gauss-Newton step restricted to the observed directions.
+
+    ``H x = g`` is solved in scaled coordinates ``y = D x`` (rotation times the scene radius)
+    within the span of ``V_obs`` (columns, scaled coordinates); the step is zero along the
+    unobservable directions, which therefore stay at the initial guess (Zhang et al. 2016's
+    solution remapping) instead of being fitted to noise or to the sampling pattern.
+    """
+    Hy = H / np.outer(D, D)
+    gy = g / D
+    if V_obs.shape[1] == 6:
+        try:
+            y = np.linalg.solve(Hy, gy)
+        except np.linalg.LinAlgError:  # pragma: no cover - singular although observable
+            y = np.linalg.lstsq(Hy, gy, rcond=1e-12)[0]
+    elif V_obs.shape[1] == 0:
+        y = np.zeros(6)
+    else:
+        Hr = V_obs.T @ Hy @ V_obs
+        y = V_obs @ np.linalg.lstsq(Hr, V_obs.T @ gy, rcond=1e-12)[0]
+    return y / D
 
 
 def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iterations: int = 50,
@@ -404,7 +505,7 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
         gate_shrink: float = 0.7, gate_settle: float = 0.25, voxel_size: float | None = None,
         normal_radius: float | None = None, kernel: str = "cauchy", kernel_scale: float | None = None,
         min_fitness: float = 0.3, min_correspondences: int = 10,
-        gicp_epsilon: float = GICP_EPSILON) -> ICPResult:
+        gicp_epsilon: float = GICP_EPSILON, degeneracy_threshold: float = DEGENERACY_THRESHOLD) -> ICPResult:
     """Register ``source`` onto ``target``: find ``R, t`` with ``target ~ source @ R.T + t``.
 
     Parameters
@@ -449,6 +550,11 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
         Fewer correspondences inside the gate stop the solve with ``converged=False``.
     gicp_epsilon : float
         Ratio of normal to in-plane variance of GICP's plane covariances.
+    degeneracy_threshold : float
+        A rigid-motion direction whose eigenvalue of the normalised plane information
+        (:func:`observability`) is below this is unobservable: the plane objectives take no step
+        along it (it stays at ``init``) and the result has ``degenerate=True``,
+        ``converged=False`` and a message naming the directions. 0 disables the check.
 
     Returns
     -------
@@ -485,6 +591,10 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
     tolerance = positive(tolerance, "tolerance", "m or rad")
     if not (0 < gate_shrink <= 1):
         raise ValueError(f"gate_shrink must be in (0, 1], got {gate_shrink!r}")
+    degeneracy_threshold = float(degeneracy_threshold)
+    if not (np.isfinite(degeneracy_threshold) and 0 <= degeneracy_threshold < 1):
+        raise ValueError(f"degeneracy_threshold must be in [0, 1) (an eigenvalue of a matrix of trace ~1), "
+                         f"got {degeneracy_threshold!r}")
     tgt = target if isinstance(target, PreparedCloud) else PreparedCloud(target, voxel_size, normal_radius, "target")
     src_c = source if isinstance(source, PreparedCloud) else PreparedCloud(
         source, voxel_size, normal_radius if normal_radius is not None else tgt.normal_radius, "source")
@@ -499,9 +609,12 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
     U, _, Vt = np.linalg.svd(T0[:3, :3])  # project onto SO(3): chained estimates drift off it
     T0[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
+    # Every linearisation is about the target centroid c: a rotation w acts as x -> Exp(w)(x - c) + c.
+    # About the origin the rotation columns of the Jacobian scale with |x| (5 km for Eros-frame clouds),
+    # the normal matrix has a condition number ~|x|^2 / spread^2 and the rotation was lost (issue 15).
+    c = tgt.points.mean(axis=0)
 
-    if method != "point_to_point":
-        n_t, v_t = tgt.normals
+    n_t, v_t = tgt.normals  # also used by the observability check of point_to_point
     if method == "gicp":
         C_t = _plane_covariances(n_t, v_t, gicp_epsilon)
         n_s, v_s = src_c.normals
@@ -510,11 +623,13 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
     history: list[float] = []
     prev_nm = -1
     recent: list = []
-    converged, degenerate = False, False
+    converged = False
     message = ""
     it = 0
     H = np.full((6, 6), np.nan)
     sigma2 = np.nan
+    V_obs = np.eye(6)
+    D = np.ones(6)
     for it in range(1, max_iterations + 1):
         ps = src @ R.T + t
         d, j = tgt.tree.query(ps, k=1, distance_upper_bound=gate, workers=-1)
@@ -528,39 +643,45 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
             log.info("icp: %s", message)
             res = ICPResult(T0[:3, :3].copy(), T0[:3, 3].copy(), T0.copy(), float("nan"), nm / len(src), it,
                             False, message, np.full((6, 6), np.inf), time.perf_counter() - t_start, method,
-                            len(src), len(tgt), nm, gate, history)
+                            len(src), len(tgt), nm, gate, history, center=c, status="no_overlap")
             return res
         p, q, dm = ps[m], tgt.points[j[m]], d[m]
+        pc = p - c
         history.append(float(np.sqrt(np.mean(dm * dm))))
         scale = kernel_scale if kernel_scale is not None else gate / 3.0
+        if method != "point_to_point":
+            # observed directions of this correspondence set (scaled coordinates (L w, dt))
+            ev, V, L = observability(p, n_t[j[m]], c)
+            D = np.array([L, L, L, 1.0, 1.0, 1.0])
+            V_obs = V[:, ev >= degeneracy_threshold] if degeneracy_threshold > 0 else V
         if method == "point_to_point":
             w = _robust_weights(dm, kernel, scale)
             Rn, tn = _step_point_to_point(src[m], q, w)
             dR = Rn @ R.T
             dw, dt = so3_log(dR), tn - dR @ t
             R, t = Rn, tn
-            res_sq = np.sum((q - src[m] @ R.T - t) ** 2, axis=1)
-            # Hessian of sum w ||r||^2 in the left perturbation (rotation vector, translation)
             pf = src[m] @ R.T + t
-            S = skew(pf)
+            res_sq = np.sum((q - pf) ** 2, axis=1)
+            # Hessian of sum w ||r||^2 in the left perturbation about c (rotation vector, translation)
+            S = skew(pf - c)
             H = np.zeros((6, 6))
             H[:3, :3] = np.einsum("n,nji,njk->ik", w, S, S)
-            H[:3, 3:] = -np.einsum("n,nji->ij", w, S)  # J = [-[p]x, I]; J^T J blocks
+            H[:3, 3:] = -np.einsum("n,nji->ij", w, S)  # J = [-[p - c]x, I]; J^T J blocks
             H[3:, :3] = H[:3, 3:].T
             H[3:, 3:] = w.sum() * np.eye(3)
             sigma2 = float(np.sum(w * res_sq) / max(1, 3 * nm - 6))
+            dt = dt - np.cross(dw, c)  # the same step as a perturbation about c (for the test below)
         elif method == "point_to_plane":
             nq = n_t[j[m]]
             r = np.einsum("ij,ij->i", p - q, nq)
             w = _robust_weights(np.abs(r), kernel, scale)
-            A = np.hstack([np.cross(p, nq), nq])
+            A = np.hstack([np.cross(pc, nq), nq])
             H = A.T @ (A * w[:, None])
             g = -A.T @ (w * r)
-            x, deg = _solve6(H, g)
-            degenerate |= deg
+            x = _solve_observable(H, g, D, V_obs)
             dw, dt = x[:3], x[3:]
             dR = so3_exp(dw)
-            R, t = dR @ R, dR @ t + dt
+            R, t = dR @ R, dR @ (t - c) + c + dt
             sigma2 = float(np.sum(w * r * r) / max(1, nm - 6))
         else:  # gicp
             Cq = C_t[j[m]]
@@ -569,8 +690,8 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
             dvec = q - p  # residual q - (R p + t)
             w = _robust_weights(dm, kernel, scale)
             W = W * w[:, None, None]
-            S = skew(p)
-            # d(residual)/d(delta) = [ [p]x, -I ]
+            S = skew(pc)
+            # d(residual)/d(delta) = [ [p - c]x, -I ]
             WS = np.einsum("nij,njk->nik", W, S)
             H = np.zeros((6, 6))
             H[:3, :3] = np.einsum("nji,njk->ik", S, WS)
@@ -579,11 +700,10 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
             H[3:, 3:] = W.sum(axis=0)
             Wd = np.einsum("nij,nj->ni", W, dvec)
             g = -np.concatenate([np.einsum("nji,nj->i", S, Wd), -Wd.sum(axis=0)])
-            x, deg = _solve6(H, g)
-            degenerate |= deg
+            x = _solve_observable(H, g, D, V_obs)
             dw, dt = x[:3], x[3:]
             dR = so3_exp(dw)
-            R, t = dR @ R, dR @ t + dt
+            R, t = dR @ R, dR @ (t - c) + c + dt
             sigma2 = float(np.einsum("ni,ni->", dvec, Wd) / max(1, 3 * nm - 6))
         step_small = np.linalg.norm(dt) < tolerance and np.linalg.norm(dw) < tolerance
         gate_used = gate
@@ -604,26 +724,48 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
             break
     # final statistics at the final gate
     ps = src @ R.T + t
-    d, _ = tgt.tree.query(ps, k=1, distance_upper_bound=g_min, workers=-1)
+    d, j = tgt.tree.query(ps, k=1, distance_upper_bound=g_min, workers=-1)
     m = np.isfinite(d)
     n_in = int(m.sum())
     fitness = n_in / len(src)
     rmse = float(np.sqrt(np.mean(d[m] ** 2))) if n_in else float("nan")
+    # observability of the final correspondences on target planes (every method: point-to-point
+    # "observes" sliding along a plane only through the sampling pattern, which is no measurement)
+    mp = m & v_t[np.minimum(j, len(tgt) - 1)]
+    ev, V, L = observability(ps[mp], n_t[j[mp]], c) if mp.sum() >= 6 else (np.zeros(6), np.eye(6), 1.0)
+    D = np.array([L, L, L, 1.0, 1.0, 1.0])
+    weak = ev < degeneracy_threshold if degeneracy_threshold > 0 else np.zeros(6, bool)
+    degenerate = bool(weak.any())
+    V_un = V[:, weak]
+    # covariance about c, then as the left perturbation about the origin: dt_o = dt + c x w
+    Acov = np.eye(6)
+    Acov[3:, :3] = skew(c)
     try:
-        cov = sigma2 * np.linalg.pinv(H, rcond=1e-14, hermitian=True) if np.all(np.isfinite(H)) \
-            else np.full((6, 6), np.inf)
+        if np.all(np.isfinite(H)):
+            Hy = H / np.outer(D, D)
+            if degenerate:  # invert on the observed subspace; the rest gets UNOBSERVABLE_VARIANCE
+                Vo = V[:, ~weak]
+                cov_y = Vo @ np.linalg.pinv(Vo.T @ Hy @ Vo, rcond=1e-14, hermitian=True) @ Vo.T * sigma2
+                cov_y += UNOBSERVABLE_VARIANCE * (V_un @ V_un.T)
+            else:
+                cov_y = sigma2 * np.linalg.pinv(Hy, rcond=1e-14, hermitian=True)
+            cov_c = cov_y / np.outer(D, D)
+            cov = Acov @ cov_c @ Acov.T
+        else:
+            cov = np.full((6, 6), np.inf)
     except np.linalg.LinAlgError:  # pragma: no cover
         cov = np.full((6, 6), np.inf)
     # a solution that carried the source farther than the initial gate left the region where
     # correspondences were ever searched: it slid to a look-alike place, not the true overlap
     travel = float(np.sqrt(np.mean(np.sum((ps - (src @ T0[:3, :3].T + T0[:3, 3])) ** 2, axis=1))))
+    status = "converged" if converged else "max_iterations"
     if converged and travel > g0:
-        converged = False
+        converged, status = False, "moved_too_far"
         message = (f"the estimate moved the source {travel:.3g} m (RMS) from the initial guess, farther than the "
                    f"initial gate max_correspondence_distance={g0:.3g} m: insufficient overlap or a look-alike "
                    "match; raise max_correspondence_distance if the initial guess is that far off")
     elif converged and fitness < min_fitness:
-        converged = False
+        converged, status = False, "low_fitness"
         message = (f"insufficient overlap: inlier fraction {fitness:.3f} < min_fitness={min_fitness} "
                    f"within the final {g_min:.3g} m gate")
     elif converged:
@@ -632,7 +774,13 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
         message = (f"not converged: {max_iterations} iterations reached (last gate {gate:.3g} m, "
                    f"rmse {rmse:.4g} m, fitness {fitness:.3f}); raise max_iterations or loosen tolerance")
     if degenerate:
-        message += "; geometry degenerate in some direction (least-squares step used)"
+        held = "held at the initial guess" if method != "point_to_point" else "fitted to the sampling pattern only"
+        message = (f"degenerate geometry: {int(weak.sum())} unobservable direction(s) ({_describe_directions(V_un)}; "
+                   f"eigenvalues {np.array2string(ev[weak], precision=2)} < degeneracy_threshold="
+                   f"{degeneracy_threshold:g}), {held}; not converged in those directions. " + message)
+        if status == "converged":
+            status = "degenerate"
+        converged = False
     T = to_transform(R, t)
     return ICPResult(R, t, T, rmse, fitness, it, converged, message, cov, time.perf_counter() - t_start,
-                     method, len(src), len(tgt), n_in, g_min, history)
+                     method, len(src), len(tgt), n_in, g_min, history, degenerate, ev, V_un.T.copy(), c, L, status)

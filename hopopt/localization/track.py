@@ -110,12 +110,24 @@ class TrackResult:
         Scans that became keyframes.
     pair_covariances : (n-1, 6, 6) float
         ICP covariance of each relative pose (rotation [rad], translation [m]).
+    pair_degenerate : (n-1,) bool
+        The registration did not observe every rigid motion (``ICPResult.degenerate``): its
+        unobservable directions were taken from the motion prior (the planned arc), not measured.
+    pair_observability : (n-1,) float
+        Smallest eigenvalue of each registration's normalised plane information
+        (:func:`hopopt.localization.icp.observability`; below ``degeneracy_threshold`` is degenerate).
+    position_sd : (n,) float [m]
+        1-sigma position uncertainty of the estimate, accumulated along the keyframe chain from
+        the ICP covariances (translation plus keyframe attitude times lever arm); ``inf`` from the
+        first registration that fell back to the prior or was degenerate (the estimate is then
+        partly the plan's, with no measured bound).
     n_points : (n,) int
         Raw LiDAR points per scan.
     v0_planned, v0_true : (3,) float [m/s]
     method : str
     success : bool
-        Every registration converged.
+        Every registration converged and observed every rigid motion (no fallback to the motion
+        prior, no degenerate scene): the error is bounded by ``position_sd``, not by the plan.
     message : str
     wall_time : float [s]
     """
@@ -137,6 +149,9 @@ class TrackResult:
     pair_covariances: np.ndarray
     n_points: np.ndarray
     keyframes: np.ndarray
+    pair_degenerate: np.ndarray
+    pair_observability: np.ndarray
+    position_sd: np.ndarray
     v0_planned: np.ndarray
     v0_true: np.ndarray
     method: str
@@ -144,6 +159,20 @@ class TrackResult:
     message: str
     wall_time: float
     options: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def iterations(self) -> int:
+        """Total ICP iterations over all registrations."""
+        return int(self.pair_iterations.sum())
+
+    @property
+    def stats(self) -> dict:
+        """Counts of the registrations: converged, degenerate, failed (prior used), keyframes."""
+        m = len(self.pair_converged)
+        return {"registrations": m, "converged": int(self.pair_converged.sum()),
+                "degenerate": int(self.pair_degenerate.sum()),
+                "failed": int(m - self.pair_converged.sum() - self.pair_degenerate.sum()),
+                "keyframes": int(self.keyframes.sum()), "icp_wall_time": float(np.nansum(self.pair_wall_time))}
 
     @property
     def max_error(self) -> float:
@@ -321,6 +350,10 @@ def track_hop(body, hop, rate_hz: float = 0.5, lidar: Lidar | None = None, attit
     rmse, fit, pwt, perr = (np.full(m, np.nan) for _ in range(4))
     covs = np.full((m, 6, 6), np.nan)
     npts = np.zeros(n, int)
+    degen = np.zeros(m, bool)
+    obs_min = np.full(m, np.nan)
+    var_pos = np.zeros(n)  # accumulated position variance [m^2] (trace)
+    var_rot = np.zeros(n)  # accumulated attitude variance [rad^2] (trace)
 
     def prepare(k):
         pts = lidar.scan(terrain, s_true[k], A[k])
@@ -341,7 +374,7 @@ def track_hop(body, hop, rate_hz: float = 0.5, lidar: Lidar | None = None, attit
     if progress:
         from tqdm import tqdm
         it = tqdm(it, desc=f"track_hop ({method})", unit="scan")
-    n_fail = 0
+    n_fail = n_degen = 0
     for k in it:
         raw_k, prep_k = prepare(k)
         kf, _, prep_kf = keyframes[-1]
@@ -366,26 +399,43 @@ def track_hop(body, hop, rate_hz: float = 0.5, lidar: Lidar | None = None, attit
             conv[k - 1], iters[k - 1] = res.converged, res.iterations
             rmse[k - 1], fit[k - 1], pwt[k - 1] = res.rmse, res.fitness, res.wall_time
             covs[k - 1] = res.covariance
+            # degenerate: converged along the observed directions, the others held at the prior
+            is_degen = bool(getattr(res, "degenerate", False)) and getattr(res, "status", "") == "degenerate"
+            ok = res.converged or is_degen
+            obs = getattr(res, "observability", None)
+            if obs is not None and np.all(np.isfinite(obs)):
+                obs_min[k - 1] = float(np.min(obs))
             dev_rot = rotation_angle(res.transform[:3, :3] @ T_init[:3, :3].T)
-            if res.converged and dev_rot > max_rotation_deviation:
+            if ok and dev_rot > max_rotation_deviation:
+                ok = is_degen = False
                 res.converged = False
                 res.message = (f"rotation {np.rad2deg(dev_rot):.2f} deg away from the attitude prior "
                                f"(max_rotation_deviation {np.rad2deg(max_rotation_deviation):.2f} deg)")
                 conv[k - 1] = False
-            if res.converged:
+            if ok:
                 T_rel = res.transform
+                degen[k - 1] = is_degen
+                if is_degen:
+                    n_degen += 1
+                    log.info("scan %d: %s", k, res.message)
             else:
                 n_fail += 1
                 log.info("scan %d: ICP failed (%s); using the motion prior", k, res.message)
         else:
             n_fail += 1
+        if res is not None and res.converged:
+            C = np.asarray(res.covariance, dtype=float)
+            var_rot[k] = var_rot[kf] + float(np.trace(C[:3, :3]))
+            var_pos[k] = var_pos[kf] + float(np.trace(C[3:, 3:])) + var_rot[kf] * float(T_rel[:3, 3] @ T_rel[:3, 3])
+        else:
+            var_rot[k] = var_pos[k] = np.inf
         R_est[k] = _orthonormalize(R_est[kf] @ T_rel[:3, :3])
         s_est[k] = s_est[kf] + R_est[kf] @ T_rel[:3, 3]
         true_rel = A[kf].T @ (s_true[k] - s_true[kf])
         perr[k - 1] = float(np.linalg.norm(T_rel[:3, 3] - true_rel))
         moved = np.linalg.norm(s_est[k] - s_est[kf])
         turned = rotation_angle(R_est[kf].T @ R_est[k])
-        low_overlap = res is None or not res.converged or res.fitness < keyframe_fitness
+        low_overlap = res is None or not (res.converged or degen[k - 1]) or res.fitness < keyframe_fitness
         if moved >= keyframe_distance or turned >= keyframe_angle or low_overlap:
             keyframes.append((k, raw_k, prep_k))
             keyframes = keyframes[-local_map:]
@@ -394,13 +444,24 @@ def track_hop(body, hop, rate_hz: float = 0.5, lidar: Lidar | None = None, attit
     p_est = s_est - R_est @ offset
     err_xyz = p_est - p_true
     att_err = np.array([rotation_angle(R_est[i].T @ A[i]) for i in range(n)])
-    success = n_fail == 0
+    success = n_fail == 0 and n_degen == 0
+    pos_sd = np.sqrt(var_pos)
     message = (f"{n} scans over {t_end:.1f} s ({rate_hz:g} Hz), {method}: max error "
                f"{np.linalg.norm(err_xyz, axis=1).max():.3g} m, final {np.linalg.norm(err_xyz[-1]):.3g} m")
     if n_fail:
         message += f"; {n_fail} registration(s) failed and fell back to the motion prior"
+    if n_degen:
+        message += (f"; {n_degen} of {m} registration(s) degenerate (the scene does not constrain every rigid "
+                    "motion, e.g. a smooth or flat surface): their unobservable directions come from the planned "
+                    "arc, not from the scans")
+    if not success:
+        first = int(np.flatnonzero(~np.isfinite(pos_sd))[0])
+        message += f"; the position is not bounded by the measurements from scan {first} (t = {times[first]:.1f} s)"
+    else:
+        message += f"; 1-sigma position uncertainty at the end {pos_sd[-1]:.3g} m"
     return TrackResult(times, p_true, p_plan, p_est, np.linalg.norm(err_xyz, axis=1), err_xyz, att_err, R_est,
-                       conv, iters, rmse, fit, pwt, perr, covs, npts, is_key, v0.copy(), v_true, method, success,
+                       conv, iters, rmse, fit, pwt, perr, covs, npts, is_key, degen, obs_min, pos_sd, v0.copy(),
+                       v_true, method, success,
                        message, time.perf_counter() - t_start,
                        {"rate_hz": rate_hz, "local_map": local_map, "voxel_size": vox,
                         "keyframe_distance": keyframe_distance, "lidar": repr(lidar),
