@@ -293,6 +293,15 @@ def test_lidar_drops_misses_and_validates():
         lidar.scan(body, [0.0, 0.0, 120.0], 2 * np.eye(3))
 
 
+def test_lidar_beam_budget():
+    """Issue 15 class 5: Lidar(resolution=1e-4) tried to allocate 4.9 GiB; it now refuses up front."""
+    with pytest.raises(ValueError, match=r"resolution=\[0.0001, 0.0001\] rad gives 62832 x 10472 = 657,976,704 beams"):
+        Lidar(resolution=1e-4)
+    with pytest.raises(ValueError, match="max_beams"):
+        Lidar.from_deg(resolution_deg=0.1, max_beams=10_000)  # 3600 x 601 beams
+    assert Lidar.from_deg(resolution_deg=0.2).n_beams == 1800 * 301  # within the default budget
+
+
 @pytest.mark.parametrize("method", ["point_to_plane", "gicp"])
 def test_lidar_scans_with_1cm_range_noise_register_to_2cm(itokawa_4k, method):
     """Two 1 cm range-noise scans 2 m apart, prior off by 0.5 m / 1 deg: plane objectives within 2 cm."""

@@ -23,6 +23,9 @@ _DEG = np.pi / 180.0
 DEFAULT_FOV_V = 60.0 * _DEG
 DEFAULT_ELEVATION = -35.0 * _DEG
 DEFAULT_RESOLUTION = (1.0 * _DEG, 1.0 * _DEG)
+#: Largest beam grid :class:`Lidar` accepts by default (directions 24 bytes/beam, a scan's ray casting
+#: ~0.5 us/beam with Embree): 2,000,000 beams is 48 MB and ~1 s per scan, 90x the default grid.
+MAX_BEAMS = 2_000_000
 
 
 def _intersector(mesh: trimesh.Trimesh):
@@ -63,6 +66,9 @@ class Lidar:
         texture, the terrain near the horizon for the along-track constraint).
     min_range : float [m]
         Hits closer than this are dropped (default 0.05 m).
+    max_beams : int
+        Budget of the beam grid (default :data:`MAX_BEAMS`); a finer ``resolution`` raises
+        ValueError before anything is allocated (``resolution=1e-4`` rad would be 6.6e8 beams).
 
     Notes
     -----
@@ -73,7 +79,7 @@ class Lidar:
     def __init__(self, fov_h: float = 2 * np.pi, fov_v: float = DEFAULT_FOV_V,
                  resolution=DEFAULT_RESOLUTION, max_range: float = 150.0,
                  range_noise: float = 0.02, seed=None, *, elevation: float = DEFAULT_ELEVATION,
-                 min_range: float = 0.05):
+                 min_range: float = 0.05, max_beams: int = MAX_BEAMS):
         self.fov_h = positive(fov_h, "fov_h", "rad")
         if self.fov_h > 2 * np.pi + 1e-12:
             raise ValueError(f"fov_h must be <= 2 pi rad, got {fov_h!r}; pass the field of view in radians "
@@ -96,23 +102,39 @@ class Lidar:
         if abs(self.elevation) + self.fov_v / 2 > np.pi / 2 + 1e-12:
             raise ValueError(f"elevation {elevation!r} rad +- fov_v/2 leaves [-pi/2, pi/2]; reduce one of them")
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        nh, nv = self._grid_size()
+        if isinstance(max_beams, bool) or not isinstance(max_beams, (int, np.integer)) or max_beams < 1:
+            raise ValueError(f"max_beams must be a positive integer, got {max_beams!r}")
+        if nh * nv > max_beams:
+            raise ValueError(f"resolution={np.round(self.resolution, 8).tolist()} rad gives {nh} x {nv} = {nh * nv:,} "
+                             f"beams over fov {self.fov_h:.4g} x {self.fov_v:.4g} rad, more than "
+                             f"max_beams={max_beams:,} ({nh * nv * 24 / 2**30:.3g} GiB of directions); use a "
+                             "coarser resolution (radians; "
+                             "Lidar.from_deg takes degrees) or raise max_beams")
         self.directions = self._beam_directions()
         self._cache: tuple[object, object] | None = None
 
     @classmethod
     def from_deg(cls, fov_h_deg: float = 360.0, fov_v_deg: float = 60.0, resolution_deg=(1.0, 1.0),
                  max_range: float = 150.0, range_noise: float = 0.02, seed=None, *,
-                 elevation_deg: float = -35.0, min_range: float = 0.05) -> Lidar:
+                 elevation_deg: float = -35.0, min_range: float = 0.05, max_beams: int = MAX_BEAMS) -> Lidar:
         """Same as the constructor with every angle in degrees."""
         return cls(np.deg2rad(fov_h_deg), np.deg2rad(fov_v_deg), np.deg2rad(np.asarray(resolution_deg, float)),
-                   max_range, range_noise, seed, elevation=np.deg2rad(elevation_deg), min_range=min_range)
+                   max_range, range_noise, seed, elevation=np.deg2rad(elevation_deg), min_range=min_range,
+                   max_beams=max_beams)
+
+    def _grid_size(self) -> tuple[int, int]:
+        dh, dv = self.resolution
+        full = self.fov_h >= 2 * np.pi - 1e-9
+        nh = max(1, int(round(self.fov_h / dh))) if full else max(1, int(np.floor(self.fov_h / dh + 1e-9)) + 1)
+        nv = max(1, int(np.floor(self.fov_v / dv + 1e-9)) + 1)
+        return nh, nv
 
     def _beam_directions(self) -> np.ndarray:
         dh, dv = self.resolution
         full = self.fov_h >= 2 * np.pi - 1e-9
-        nh = max(1, int(round(self.fov_h / dh))) if full else max(1, int(np.floor(self.fov_h / dh + 1e-9)) + 1)
+        nh, nv = self._grid_size()
         az = (np.arange(nh) * dh - np.pi) if full else np.linspace(-self.fov_h / 2, self.fov_h / 2, nh)
-        nv = max(1, int(np.floor(self.fov_v / dv + 1e-9)) + 1)
         el = self.elevation + np.linspace(-self.fov_v / 2, self.fov_v / 2, nv) if nv > 1 else np.array([self.elevation])
         A, E = np.meshgrid(az, el, indexing="xy")
         d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)
