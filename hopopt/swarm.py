@@ -36,20 +36,30 @@ Degree constraint
     links drops below ``D`` and no rover below ``D`` loses a link. An
     inadmissible move is shortened by halving the step (up to
     ``max_backtracks`` times) and otherwise not made. With
-    ``keep_connected=True`` a move must also not split the link graph into more
-    components. Consequently, once a rover has ``D`` links it keeps them at
-    every later iteration.
+    ``keep_connected=True`` (the default) a move must also leave every rover it
+    unlinks connected to it through the network, so the number of components
+    never grows: the degree rule alone does not keep the network whole (the
+    Figure 8 swarm on the full model split into 3 networks from iteration 10).
+    Consequently, once a rover has ``D`` links it keeps them at every later
+    iteration, and a connected swarm stays connected.
 Links
     Pairs closer than ``comm_range`` (Euclidean). With ``line_of_sight=True``
     a pair is linked only when the segment between the two antennas (surface
     points lifted ``antenna_height`` along their facet normals) does not cross
-    the mesh (ray test).
+    the mesh (ray test). Pairs come from a KD-tree (``scipy.spatial.cKDTree``);
+    during an iteration the links are updated incrementally: a trial move of
+    rover ``i`` queries only ``i``'s new neighbours (ball of ``comm_range +
+    max_hop`` in a tree of the positions at the start of the iteration), so the
+    work per trial is O(log N + neighbours) and memory O(N + links), never N x N.
 Coverage
     Surface area [m^2] within ``sensing_range`` (Euclidean) of at least one
-    rover. The mesh is subdivided until no edge is longer than
-    ``coverage_resolution`` (default ``sensing_range / 10``); a sub-facet counts
-    as covered when its centroid is within range, so the error is confined to a
-    band about half a sub-facet wide along the coverage boundary.
+    rover. Facets near a sensing sphere are subdivided adaptively until no edge
+    is longer than ``coverage_resolution`` (default ``sensing_range / 10``):
+    (sub-)facets inside one sphere count whole, those outside all are dropped,
+    and the smallest boundary sub-facets count when their centroid is within
+    range, so the error is confined to a band about half a sub-facet wide along
+    the coverage boundary. Memory follows the boundary length, not the body
+    area (``max_coverage_cells`` bounds it with a clear error).
 Initial layout (``initial=None``)
     A random surface point is drawn as the landing site; ``n_rovers``
     area-weighted random surface points within ``patch_radius`` (default
@@ -155,7 +165,8 @@ class SwarmResult:
     degree : (T+1, N) int
         Number of links per rover.
     components : (T+1,) int
-        Connected components of the link graph.
+        Connected components of the link graph after each iteration (1: every rover can relay
+        to every other, e.g. to the lander).
     coverage : (T+1,) float [m^2]
         Surface area within ``sensing_range`` of at least one rover.
     coverage_fraction : (T+1,) float
@@ -176,14 +187,20 @@ class SwarmResult:
         First iteration (0 = initial layout) at which every rover had
         ``min_degree`` links, ``None`` if never.
     success : bool
-        Every rover has ``min_degree`` links at the end. Skipped hops do not
-        make it False; they are counted in ``message`` and explained in ``hops``.
+        Every rover has ``min_degree`` links at the end and the link graph is one
+        component. Skipped hops do not make it False; they are counted in
+        ``message`` and explained in ``hops``.
     message : str
     n_iterations : int
     wall_time : float [s]
     body_area : float [m^2]
     params : dict
         The parameters used (after defaults were filled in).
+    timings : dict
+        Wall time [s] of the phases: ``forces``, ``moves`` (trial steps, link queries, hops),
+        ``links`` (history and components), ``coverage``.
+    stats : dict
+        ``trial_moves`` (candidate positions tested), ``links_final``, ``coverage_cells_max``.
     """
 
     positions: np.ndarray
@@ -204,6 +221,8 @@ class SwarmResult:
     wall_time: float
     body_area: float
     params: dict
+    timings: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
 
     @property
     def min_degree_history(self) -> np.ndarray:
@@ -224,9 +243,30 @@ class SwarmResult:
 
 
 # ---------------------------------------------------------------------- geometry helpers
+def _pair_distances(p: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """|p_j - p_i| [m] for index arrays (one expression everywhere, so batch and incremental links agree)."""
+    d = p[j] - p[i]
+    return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+
+def _line_of_sight(body, a_from: np.ndarray, a_to: np.ndarray) -> np.ndarray:
+    """(k,) bool: the segments between antenna points (k, 3) [m] do not cross the mesh."""
+    seg = a_to - a_from
+    length = np.linalg.norm(seg, axis=1)
+    dirs = seg / np.maximum(length, 1e-12)[:, None]
+    blocked = np.zeros(len(seg), dtype=bool)
+    if len(seg) == 0:
+        return ~blocked
+    locs, ray_idx, _ = body.mesh.ray.intersects_location(a_from, dirs, multiple_hits=False)
+    if len(ray_idx):
+        hit_d = np.linalg.norm(locs - a_from[ray_idx], axis=1)
+        blocked[ray_idx[hit_d < length[ray_idx] - 1e-6]] = True
+    return ~blocked
+
+
 def link_graph(positions, comm_range: float, *, body=None, line_of_sight: bool = False,
                antenna_height: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Communication links and degrees.
+    """Communication links and degrees (pairs found with a KD-tree: memory O(N + links)).
 
     Parameters
     ----------
@@ -242,29 +282,25 @@ def link_graph(positions, comm_range: float, *, body=None, line_of_sight: bool =
 
     Returns
     -------
-    links : (k, 2) int, ``i < j``
+    links : (k, 2) int, ``i < j``, sorted
     degree : (N,) int
     """
     p = np.asarray(positions, dtype=float)
     n = len(p)
-    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
-    iu, ju = np.triu_indices(n, 1)
-    ok = d[iu, ju] < comm_range
-    iu, ju = iu[ok], ju[ok]
-    if line_of_sight and len(iu):
-        if body is None:
-            raise ValueError("line_of_sight=True needs body=<Body>")
+    if line_of_sight and body is None:
+        raise ValueError("line_of_sight=True needs body=<Body>")
+    if n < 2:
+        return np.zeros((0, 2), dtype=int), np.zeros(n, dtype=int)
+    pairs = cKDTree(p).query_pairs(comm_range, output_type="ndarray")
+    if len(pairs):
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[_pair_distances(p, pairs[:, 0], pairs[:, 1]) < comm_range]
+    if line_of_sight and len(pairs):
         a = p + antenna_height * body.surface_normal(p)
-        seg = a[ju] - a[iu]
-        length = np.linalg.norm(seg, axis=1)
-        dirs = seg / np.maximum(length, 1e-12)[:, None]
-        locs, ray_idx, _ = body.mesh.ray.intersects_location(a[iu], dirs, multiple_hits=False)
-        blocked = np.zeros(len(iu), dtype=bool)
-        if len(ray_idx):
-            hit_d = np.linalg.norm(locs - a[iu][ray_idx], axis=1)
-            blocked[ray_idx[hit_d < length[ray_idx] - 1e-6]] = True
-        iu, ju = iu[~blocked], ju[~blocked]
-    links = np.stack([iu, ju], axis=1).astype(int) if len(iu) else np.zeros((0, 2), dtype=int)
+        pairs = pairs[_line_of_sight(body, a[pairs[:, 0]], a[pairs[:, 1]])]
+    if len(pairs):
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(int)
+    links = pairs if len(pairs) else np.zeros((0, 2), dtype=int)
     degree = np.bincount(links.ravel(), minlength=n).astype(int)
     return links, degree
 
@@ -277,39 +313,191 @@ def _n_components(links: np.ndarray, n: int) -> int:
     return int(connected_components(m, directed=False)[0])
 
 
+class _LinkState:
+    """Incremental link graph of a swarm whose rovers move one at a time.
+
+    Neighbour sets per rover; a move of rover ``i`` changes only ``i``'s links, found by a ball
+    query in a KD-tree of the positions at the start of the iteration with radius
+    ``comm_range + max_hop`` (no rover has moved farther since), then filtered with the current
+    positions. Memory O(N + links), work per trial move O(log N + neighbours).
+    """
+
+    def __init__(self, p: np.ndarray, comm_range: float, max_hop: float, body=None, line_of_sight: bool = False,
+                 antenna_height: float = 1.0):
+        self.p, self.r, self.slack = p, comm_range, max_hop
+        self.body, self.los, self.h = body, line_of_sight, antenna_height
+        links, deg = link_graph(p, comm_range, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height)
+        both = np.concatenate([links, links[:, ::-1]]) if len(links) else np.zeros((0, 2), dtype=int)
+        both = both[np.argsort(both[:, 0], kind="stable")]
+        cuts = np.searchsorted(both[:, 0], np.arange(len(p) + 1))
+        col = both[:, 1]
+        self.nbrs = [set(col[cuts[i]:cuts[i + 1]].tolist()) for i in range(len(p))]
+        self.deg = deg.copy()
+        self.antenna = p + antenna_height * body.surface_normal(p) if line_of_sight else None
+        self.start_iteration()
+
+    def start_iteration(self) -> None:
+        self.tree = cKDTree(self.p.copy())
+
+    def neighbours_at(self, i: int, x: np.ndarray) -> set:
+        """Rovers that would be linked to rover ``i`` if it stood at ``x`` (others at their current places)."""
+        idx = np.asarray(self.tree.query_ball_point(x, self.r + self.slack), dtype=int)
+        idx = idx[idx != i]
+        if len(idx) == 0:
+            return set()
+        p2 = np.vstack([self.p, x[None]])
+        idx = idx[_pair_distances(p2, np.full(len(idx), len(self.p)), idx) < self.r]
+        if self.los and len(idx):
+            a = x + self.h * self.body.surface_normal(x)
+            ok = _line_of_sight(self.body, np.broadcast_to(a, (len(idx), 3)).copy(), self.antenna[idx])
+            idx = idx[ok]
+        return set(idx.tolist())
+
+    def admissible(self, i: int, new: set, floor: np.ndarray, keep_connected: bool) -> bool:
+        """The degree rule (and connectivity) after moving ``i`` to a place with neighbours ``new``."""
+        old = self.nbrs[i]
+        if len(new) < floor[i]:
+            return False
+        lost = old - new
+        for j in lost:
+            if self.deg[j] - 1 < floor[j]:
+                return False
+        return not (keep_connected and lost and not self._reconnected(i, lost, new))
+
+    def _reconnected(self, i: int, lost: set, new: set) -> bool:
+        """Every rover that loses its link to ``i`` still reaches ``i`` through the network after the move."""
+        targets = set(new)
+        if not targets:
+            return False
+        pending = set(lost)
+        for j in list(lost):
+            if j not in pending:
+                continue
+            seen, frontier = {j}, [j]
+            found = False
+            while frontier and not found:
+                nxt = []
+                for u in frontier:
+                    for v in self.nbrs[u]:
+                        if v == i or v in seen:
+                            continue
+                        if v in targets:
+                            found = True
+                            break
+                        seen.add(v)
+                        nxt.append(v)
+                    if found:
+                        break
+                frontier = nxt
+            if j in targets:
+                found = True
+            if not found:
+                return False
+            pending -= seen  # everything seen from j reaches i too
+            targets |= seen
+        return True
+
+    def move(self, i: int, x: np.ndarray, new: set) -> None:
+        old = self.nbrs[i]
+        for j in old - new:
+            self.nbrs[j].discard(i)
+            self.deg[j] -= 1
+        for j in new - old:
+            self.nbrs[j].add(i)
+            self.deg[j] += 1
+        self.nbrs[i] = set(new)
+        self.deg[i] = len(new)
+        self.p[i] = x
+        if self.los:
+            self.antenna[i] = x + self.h * self.body.surface_normal(x)
+
+    def links(self) -> np.ndarray:
+        """(k, 2) int links ``i < j``, sorted."""
+        lens = np.fromiter((len(s) for s in self.nbrs), dtype=np.int64, count=len(self.nbrs))
+        if lens.sum() == 0:
+            return np.zeros((0, 2), dtype=int)
+        jj = np.concatenate([np.fromiter(s, dtype=np.int64, count=len(s)) for s in self.nbrs])
+        ii = np.repeat(np.arange(len(self.nbrs)), lens)
+        keep = ii < jj
+        a = np.stack([ii[keep], jj[keep]], axis=1).astype(int)
+        return a[np.lexsort((a[:, 1], a[:, 0]))]
+
+
 class CoverageGrid:
-    """Area-weighted sample of a body's surface for coverage queries.
+    """Surface coverage by adaptive subdivision near the sensing spheres (memory independent of the ranges).
+
+    Only facets that can touch a sensing sphere are looked at; a (sub-)facet whose vertices are all
+    within ``sensing_range`` of one rover counts whole, one that is farther than ``sensing_range``
+    from every rover is dropped, and the rest are split into four (edge midpoints) until no edge is
+    longer than ``resolution``; those smallest sub-facets count when their centroid is within range.
+    The work and memory therefore scale with the length of the coverage boundary over
+    ``resolution`` (about ``N * 2 pi r_s / resolution`` sub-facets), not with the body's area over
+    ``resolution^2`` (a 0.05 m grid of Itokawa would be 3e8 triangles).
 
     Parameters
     ----------
     body : Body
     resolution : float [m]
-        Longest edge after subdivision of the mesh.
+        Longest edge of the smallest sub-facets.
+    max_cells : int
+        Budget of sub-facets alive at one subdivision level (72 bytes each, plus temporaries);
+        exceeding it raises ValueError naming ``coverage_resolution`` (default 2,000,000: ~0.5 GB peak).
     """
 
-    def __init__(self, body, resolution: float):
-        import trimesh
-
+    def __init__(self, body, resolution: float, *, max_cells: int = 2_000_000):
         self.resolution = positive(resolution, "coverage_resolution", "m")
+        self.max_cells = int(max_cells)
         mesh = body.mesh
-        if float(mesh.edges_unique_length.max()) > self.resolution:
-            v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=self.resolution,
-                                                    max_iter=30)
-        else:
-            v, f = mesh.vertices, mesh.faces
-        tri = v[f]
-        self.centroids = tri.mean(axis=1)
-        self.areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        self.triangles = np.asarray(mesh.triangles, dtype=float)
+        self.centroids = self.triangles.mean(axis=1)
+        self.areas = np.asarray(mesh.area_faces, dtype=float)
         self.total_area = float(self.areas.sum())
-        self._tree = cKDTree(self.centroids)
+        self._radius = np.linalg.norm(self.triangles - self.centroids[:, None, :], axis=2).max(axis=1)
+        self._rmax = float(self._radius.max())
+        self.last_cells = 0
 
     def covered_area(self, positions, sensing_range: float) -> float:
-        """Area [m^2] of sub-facets whose centroid is within ``sensing_range`` of a position (N, 3) [m]."""
-        idx = self._tree.query_ball_point(np.asarray(positions, dtype=float), r=sensing_range)
-        hit = np.zeros(len(self.areas), dtype=bool)
-        for row in idx:
-            hit[row] = True
-        return float(self.areas[hit].sum())
+        """Area [m^2] within ``sensing_range`` [m] of at least one of ``positions`` (N, 3) [m]."""
+        P = np.asarray(positions, dtype=float).reshape(-1, 3)
+        r = float(sensing_range)
+        if len(P) == 0:
+            return 0.0
+        ptree = cKDTree(P)
+        # facets whose centroid is within r + circumradius of some rover (the others cannot be touched)
+        d0, _ = ptree.query(self.centroids, distance_upper_bound=r + self._rmax)
+        tri = self.triangles[d0 - self._radius <= r]
+        area = 0.0
+        res = self.resolution
+        cells = len(tri)
+        for _level in range(64):
+            if len(tri) == 0:
+                break
+            c = tri.mean(axis=1)
+            rad = np.linalg.norm(tri - c[:, None, :], axis=2).max(axis=1)
+            d, k = ptree.query(c)
+            keep = d - rad <= r  # else every rover is farther than r from the whole triangle
+            tri, c, d, k, rad = tri[keep], c[keep], d[keep], k[keep], rad[keep]
+            a = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+            inside = np.linalg.norm(tri - P[k][:, None, :], axis=2).max(axis=1) <= r  # a ball is convex
+            area += float(a[inside].sum())
+            rest = ~inside
+            edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+            fine = rest & (edge <= res)
+            area += float(a[fine & (d <= r)].sum())
+            tri = tri[rest & ~fine]
+            if len(tri) == 0:
+                break
+            if 4 * len(tri) > self.max_cells:
+                raise ValueError(
+                    f"coverage_resolution={res:g} m needs more than max_cells={self.max_cells} sub-facets along the "
+                    f"coverage boundary of {len(P)} rover(s) with sensing_range={r:g} m; raise coverage_resolution "
+                    f"(e.g. to {res * 2:g} m) or the budget")
+            m01, m12, m20 = (tri[:, 0] + tri[:, 1]) / 2, (tri[:, 1] + tri[:, 2]) / 2, (tri[:, 2] + tri[:, 0]) / 2
+            tri = np.concatenate([np.stack([tri[:, 0], m01, m20], 1), np.stack([m01, tri[:, 1], m12], 1),
+                                  np.stack([m20, m12, tri[:, 2]], 1), np.stack([m01, m12, m20], 1)])
+            cells = max(cells, len(tri))
+        self.last_cells = cells
+        return area
 
 
 def coverage_area(body, positions, sensing_range: float, resolution: float | None = None) -> float:
@@ -322,7 +510,7 @@ def coverage_area(body, positions, sensing_range: float, resolution: float | Non
     return grid.covered_area(positions, sensing_range)
 
 
-def virtual_forces(positions, degree, min_degree: int) -> np.ndarray:
+def virtual_forces(positions, degree, min_degree: int, *, block: int = 256) -> np.ndarray:
     """Net virtual force of Eq. 13 on every rover (not yet projected on the surface).
 
     Parameters
@@ -332,6 +520,9 @@ def virtual_forces(positions, degree, min_degree: int) -> np.ndarray:
         Current number of links per rover.
     min_degree : int
         ``D``: rovers with fewer links are attracted toward their ``D`` nearest rovers.
+    block : int
+        Rows of the pairwise repulsion evaluated at once (memory ``block * N * 32`` bytes; the
+        global repulsion is O(N^2) work, 1e8 pair terms at N = 10,000).
 
     Returns
     -------
@@ -341,15 +532,22 @@ def virtual_forces(positions, degree, min_degree: int) -> np.ndarray:
     """
     p = np.asarray(positions, dtype=float)
     n = len(p)
-    diff = p[:, None, :] - p[None, :, :]                # r_i - r_j
-    d2 = (diff**2).sum(-1)
-    np.fill_diagonal(d2, np.inf)
-    d2 = np.maximum(d2, MIN_SEPARATION**2)
-    f = (diff / d2[:, :, None]).sum(axis=1)             # Eq. 11 summed over j != i
+    f = np.zeros((n, 3))
+    for a in range(0, n, block):                        # Eq. 11 summed over j != i, in row blocks
+        b = min(n, a + block)
+        diff = p[a:b, None, :] - p[None, :, :]          # r_i - r_j
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        d2[np.arange(b - a), np.arange(a, b)] = np.inf
+        d2 = np.maximum(d2, MIN_SEPARATION**2)
+        f[a:b] = np.einsum("ijk,ij->ik", diff, 1.0 / d2)
     low = np.flatnonzero(np.asarray(degree) < min_degree)
-    for i in low:                                       # Eq. 12, toward the D nearest rovers
-        nearest = np.argsort(d2[i], kind="stable")[: min(min_degree, n - 1)]
-        f[i] += (p[nearest] - p[i]).sum(axis=0)
+    if len(low) and n > 1:                              # Eq. 12, toward the D nearest rovers
+        k = min(min_degree, n - 1)
+        _, nearest = cKDTree(p).query(p[low], k=k + 1)
+        nearest = np.asarray(nearest).reshape(len(low), k + 1)
+        for row, i in enumerate(low):
+            js = [j for j in nearest[row] if j != i][:k]
+            f[i] += (p[js] - p[i]).sum(axis=0)
     return f
 
 
@@ -420,13 +618,15 @@ def _check_int(value, name: str, minimum: int) -> int:
 
 
 def random_layout(body, n_rovers: int, comm_range: float, min_degree: int, *, patch_radius: float | None = None,
-                  seed=None, line_of_sight: bool = False, antenna_height: float = 1.0) -> np.ndarray:
+                  seed=None, line_of_sight: bool = False, antenna_height: float = 1.0,
+                  connected: bool = False) -> np.ndarray:
     """Random surface positions in a compact patch where every rover has ``min_degree`` links.
 
     A landing site is drawn uniformly (by area) on the surface and ``n_rovers``
     area-weighted random surface points within ``patch_radius`` [m] (default
     ``comm_range``) of it are taken; the draw is repeated up to
-    MAX_LAYOUT_DRAWS times until every rover has ``min_degree`` links.
+    MAX_LAYOUT_DRAWS times until every rover has ``min_degree`` links (and, with
+    ``connected=True``, the link graph is one component).
 
     Returns
     -------
@@ -454,20 +654,21 @@ def random_layout(body, n_rovers: int, comm_range: float, min_degree: int, *, pa
         if len(pts) < n_rovers:
             continue
         pts = pts[:n_rovers]
-        _, deg = link_graph(pts, comm_range, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height)
-        if deg.min() >= min_degree:
+        links, deg = link_graph(pts, comm_range, body=body, line_of_sight=line_of_sight,
+                                antenna_height=antenna_height)
+        if deg.min() >= min_degree and (not connected or _n_components(links, n_rovers) == 1):
             return pts
     raise ValueError(f"no random layout of {n_rovers} rovers within patch_radius={radius:g} m gave every rover "
-                     f"min_degree={min_degree} links (comm_range={comm_range:g} m) in {MAX_LAYOUT_DRAWS} draws; "
+                     f"min_degree={min_degree} links (comm_range={comm_range:g} m)"
+                     + (" in one connected network" if connected else "") + f" in {MAX_LAYOUT_DRAWS} draws; "
                      "reduce patch_radius, raise comm_range or pass initial="
                      + (f" (line_of_sight=True with antenna_height={antenna_height:g} m: rough terrain blocks "
                         "many links; raise antenna_height)" if line_of_sight else ""))
 
 
 def _check_reachable(p: np.ndarray, comm_range: float, min_degree: int, iterations: int, max_hop: float) -> None:
-    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
-    np.fill_diagonal(d, np.inf)
-    kth = np.sort(d, axis=1)[:, min_degree - 1]
+    d, _ = cKDTree(p).query(p, k=min_degree + 1)
+    kth = np.asarray(d).reshape(len(p), -1)[:, min_degree]  # column 0 is the rover itself
     reach = comm_range + 2.0 * iterations * max_hop
     bad = np.flatnonzero(kth >= reach)
     if len(bad):
@@ -483,9 +684,9 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
            max_hop: float = 30.0, min_degree: int = 2, alpha: float | None = None, iterations: int = 15,
            initial=None, seed=None, execute_hops: bool = False, hop_tof: float | Sequence[float] | None = None,
            progress: bool = False, line_of_sight: bool = False, antenna_height: float = 1.0,
-           keep_connected: bool = False, max_backtracks: int = 6, patch_radius: float | None = None,
+           keep_connected: bool = True, max_backtracks: int = 6, patch_radius: float | None = None,
            coverage_resolution: float | None = None, cone_deg: float = 45.0,
-           hop_options: dict | None = None) -> SwarmResult:
+           hop_options: dict | None = None, max_coverage_cells: int = 2_000_000) -> SwarmResult:
     """Spread ``n_rovers`` over the surface with virtual forces while keeping ``min_degree`` links each.
 
     The rules (force signs, step, degree constraint, links, coverage, hops)
@@ -526,7 +727,10 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
     antenna_height : float [m]
         Antenna height above the surface for the line-of-sight test.
     keep_connected : bool
-        Also reject moves that split the link graph.
+        Also reject moves that would split the link graph (default True: a swarm that cannot relay
+        to its lander is not deployed; the degree rule alone let the Figure 8 swarm split into 3
+        networks). The random initial layout is then drawn connected too. ``success`` requires one
+        component at the end either way.
     max_backtracks : int
         Step halvings tried before a rover is left in place.
     patch_radius : float [m], optional
@@ -537,6 +741,9 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
         Launch and landing cone half-angle about the surface normal (hops).
     hop_options : dict, optional
         Extra keyword arguments for :func:`hopopt.solve_hop` (e.g. ``tol``).
+    max_coverage_cells : int
+        Memory budget of the coverage computation (sub-facets alive at once, see
+        :class:`CoverageGrid`); exceeding it raises ValueError naming ``coverage_resolution``.
 
     Returns
     -------
@@ -582,7 +789,7 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
     # ------------------------------------------------------------ initial layout
     if initial is None:
         p = random_layout(body, n_rovers, comm_range, min_degree, patch_radius=patch_radius, seed=seed,
-                          line_of_sight=line_of_sight, antenna_height=antenna_height)
+                          line_of_sight=line_of_sight, antenna_height=antenna_height, connected=keep_connected)
     else:
         p0, _ = as_points(initial, "initial")
         if p0.shape[0] != n_rovers:
@@ -597,10 +804,8 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
         _check_reachable(p, comm_range, min_degree, iterations, max_hop)
     p = np.array(p, dtype=float)
 
-    def graph(pos):
-        return link_graph(pos, comm_range, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height)
-
-    grid = CoverageGrid(body, coverage_resolution)
+    state = _LinkState(p, comm_range, max_hop, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height)
+    grid = CoverageGrid(body, coverage_resolution, max_cells=max_coverage_cells)
     positions = np.zeros((iterations + 1, n_rovers, 3))
     degree = np.zeros((iterations + 1, n_rovers), dtype=int)
     components = np.zeros(iterations + 1, dtype=int)
@@ -611,24 +816,42 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
     hops: list | None = [] if execute_hops else None
     delta_v = np.zeros((iterations, n_rovers)) if execute_hops else None
     links_hist = []
+    t_phase = {"forces": 0.0, "moves": 0.0, "links": 0.0, "coverage": 0.0}
+    n_trials = 0
 
-    links, deg = graph(p)
-    positions[0], degree[0], components[0] = p, deg, _n_components(links, n_rovers)
-    coverage[0] = grid.covered_area(p, sensing_range)
-    links_hist.append(links)
+    def record(it):
+        t0 = time.perf_counter()
+        links = state.links()
+        positions[it], degree[it], components[it] = p, state.deg, _n_components(links, n_rovers)
+        links_hist.append(links)
+        t1 = time.perf_counter()
+        coverage[it] = grid.covered_area(p, sensing_range)
+        t_phase["links"] += t1 - t0
+        t_phase["coverage"] += time.perf_counter() - t1
 
+    record(0)
     iterator = range(1, iterations + 1)
     if progress:
         from tqdm import tqdm
         iterator = tqdm(iterator, desc="swarm", unit="it")
     for it in iterator:
-        links, deg = graph(p)
+        t0 = time.perf_counter()
+        deg = state.deg.copy()
         f = virtual_forces(p, deg, min_degree)
         normals = body.surface_normal(p)
         f_t = f - (f * normals).sum(1, keepdims=True) * normals          # tangent-plane projection
         forces[it - 1] = f_t
+        t_phase["forces"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        state.start_iteration()
         order = sorted(range(n_rovers), key=lambda k: (deg[k] >= min_degree, k))
         it_hops = []
+        # full steps of every rover in one batch (a rover's start point is fixed until it moves itself)
+        steps = alpha * f_t
+        ns_all = np.linalg.norm(steps, axis=1)
+        big = ns_all > max_hop
+        steps[big] *= (max_hop / ns_all[big])[:, None]
+        first = _surface_steps(body, p.copy(), steps, max_hop)
         for i in order:
             step = alpha * f_t[i]
             ns = float(np.linalg.norm(step))
@@ -636,27 +859,22 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                 continue
             if ns > max_hop:
                 step *= max_hop / ns
-            links_before, deg_before = graph(p)
-            floor = np.minimum(deg_before, min_degree)
-            comps_before = _n_components(links_before, n_rovers) if keep_connected else 0
+            floor = np.minimum(state.deg, min_degree)
             accepted = None
             for k in range(max_backtracks + 1):
-                cand = _surface_step(body, p[i], step * 0.5**k, max_hop)
+                cand = first[i] if k == 0 else _surface_step(body, p[i], step * 0.5**k, max_hop)
                 if cand is None:
                     continue
-                trial = p.copy()
-                trial[i] = cand
-                t_links, t_deg = graph(trial)
-                if np.any(t_deg < floor):
+                n_trials += 1
+                new = state.neighbours_at(i, cand)
+                if not state.admissible(i, new, floor, keep_connected):
                     continue
-                if keep_connected and _n_components(t_links, n_rovers) > comps_before:
-                    continue
-                accepted = (k, cand)
+                accepted = (k, cand, new)
                 break
             if accepted is None:
                 backtracks[it - 1, i] = -1
                 continue
-            k, cand = accepted
+            k, cand, new = accepted
             if execute_hops:
                 rec = _solve_move(body, solver, p[i].copy(), cand, tofs, cone_rad, it, i, hop_options)
                 it_hops.append(rec)
@@ -667,27 +885,34 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                 delta_v[it - 1, i] = rec.delta_v
             moves[it - 1, i] = float(np.linalg.norm(cand - p[i]))
             backtracks[it - 1, i] = k
-            p[i] = cand
+            state.move(i, cand, new)  # updates p[i] in place
+        t_phase["moves"] += time.perf_counter() - t0
         if execute_hops:
             hops.append(it_hops)
-        links, deg = graph(p)
-        positions[it], degree[it], components[it] = p, deg, _n_components(links, n_rovers)
-        coverage[it] = grid.covered_area(p, sensing_range)
-        links_hist.append(links)
-        log.debug("iteration %d: coverage %.4g m^2, min degree %d, moved %d", it, coverage[it], deg.min(),
-                  int((moves[it - 1] > 0).sum()))
+        record(it)
+        log.debug("iteration %d: coverage %.4g m^2, min degree %d, %d component(s), moved %d", it, coverage[it],
+                  degree[it].min(), components[it], int((moves[it - 1] > 0).sum()))
 
     reached = np.flatnonzero(degree.min(axis=1) >= min_degree)
     degree_reached = int(reached[0]) if len(reached) else None
     short = np.flatnonzero(degree[-1] < min_degree)
-    success = len(short) == 0
-    if success:
+    connected = components[-1] == 1
+    success = len(short) == 0 and bool(connected)
+    if len(short) == 0:
         message = (f"every rover has >= {min_degree} links after {iterations} iterations; coverage "
                    f"{coverage[0]:.4g} -> {coverage[-1]:.4g} m^2")
     else:
-        message = (f"rovers {short.tolist()} have fewer than min_degree={min_degree} links after {iterations} "
-                   f"iterations (degrees {degree[-1][short].tolist()}); raise iterations or comm_range, or place "
-                   "the rovers closer")
+        message = (f"rovers {short.tolist()[:20]} have fewer than min_degree={min_degree} links after {iterations} "
+                   f"iterations (degrees {degree[-1][short].tolist()[:20]}); raise iterations or comm_range, or "
+                   "place the rovers closer")
+    if connected:
+        message += "; the link graph is connected at every iteration" if np.all(components == 1) else \
+            f"; the link graph is connected at the end (components per iteration {components.tolist()})"
+    else:
+        split = int(np.flatnonzero(components > 1)[0])
+        message += (f"; NOT DEPLOYED: the link graph has {int(components[-1])} components at the end (first split "
+                    f"at iteration {split}), so some rovers cannot relay to the others"
+                    + ("" if keep_connected else "; keep_connected=True prevents moves that split it"))
     if execute_hops:
         skipped = sum(1 for h in hops for r in h if not r.admissible)
         if skipped:
@@ -701,7 +926,28 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                        coverage=coverage, coverage_fraction=coverage / grid.total_area, moves=moves, forces=forces,
                        backtracks=backtracks, hops=hops, delta_v=delta_v, degree_reached=degree_reached,
                        success=success, message=message, n_iterations=iterations,
-                       wall_time=time.perf_counter() - t_start, body_area=grid.total_area, params=params)
+                       wall_time=time.perf_counter() - t_start, body_area=grid.total_area, params=params,
+                       timings=t_phase, stats={"trial_moves": n_trials, "links_final": len(links_hist[-1]),
+                                               "coverage_cells_max": grid.last_cells})
+
+
+def _surface_steps(body, R: np.ndarray, S: np.ndarray, max_hop: float) -> list:
+    """:func:`_surface_step` of many rovers at once (one batched closest-point query per shrink)."""
+    out: list = [None] * len(R)
+    S = S.copy()
+    todo = np.flatnonzero(np.linalg.norm(S, axis=1) > 0)
+    for _ in range(8):
+        if len(todo) == 0:
+            break
+        cand, _, _ = body.closest_point(R[todo] + S[todo])
+        cand = np.asarray(cand, dtype=float).reshape(-1, 3)
+        chord = np.linalg.norm(cand - R[todo], axis=1)
+        ok = chord <= max_hop
+        for row in np.flatnonzero(ok & (chord > 0)):
+            out[todo[row]] = cand[row]
+        S[todo[~ok]] *= (0.98 * max_hop / chord[~ok])[:, None]
+        todo = todo[~ok]
+    return out
 
 
 def _surface_step(body, r: np.ndarray, step: np.ndarray, max_hop: float) -> np.ndarray | None:

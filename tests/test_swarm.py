@@ -55,6 +55,107 @@ def test_fig8_degree_kept(fig8):
     assert (fig8.backtracks != 0).any()
 
 
+def test_fig8_network_stays_connected(fig8):
+    """Issue 15 class 12: at defaults the Figure 8 swarm (full model, seed 3) kept >= 2 links per rover
+    but its link graph split into 3 components from iteration 10 while reporting success. The network
+    must stay one component at every iteration and the history must say so."""
+    assert fig8.components.shape == (16,)
+    assert np.all(fig8.components == 1), fig8.components.tolist()
+    assert fig8.params["keep_connected"] is True
+    assert "connected at every iteration" in fig8.message
+    # the history is the truth: recount the components from the recorded links
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    for t in (0, 10, 15):
+        lk = fig8.links[t]
+        g = coo_matrix((np.ones(len(lk)), (lk[:, 0], lk[:, 1])), shape=(15, 15))
+        assert connected_components(g, directed=False)[0] == fig8.components[t]
+
+
+def _chain():
+    """Four rovers in a 10 m-spaced line on a cube face, linked 0-1-2-3 (comm_range 12 m, D = 1)."""
+    cube = bodies.cube(200.0)
+    x = np.array([-15.0, -5.0, 5.0, 15.0])
+    return cube, np.c_[x, np.zeros(4), np.full(4, 100.0)]
+
+
+def test_split_network_is_not_success():
+    """The inner rovers are pulled apart (each repelled by the far end more than by its inner neighbour),
+    so the middle link breaks while every rover keeps its D = 1 link: the degree rule allows the split.
+    Without keep_connected the result must say the swarm is not deployed; with it (the default) it
+    stays whole and still spreads."""
+    cube, p = _chain()
+    kw = dict(comm_range=12.0, max_hop=5.0, min_degree=1, iterations=3, initial=p)
+    loose = deploy(cube, 4, keep_connected=False, **kw)
+    assert loose.components[0] == 1 and loose.components[-1] == 2, loose.components.tolist()
+    assert loose.degree[-1].min() >= 1
+    assert not loose.success
+    assert "NOT DEPLOYED" in loose.message and "2 components" in loose.message
+    kept = deploy(cube, 4, **kw)
+    assert np.all(kept.components == 1), kept.components.tolist()
+    assert kept.success, kept.message
+    assert (kept.moves > 0).any()  # the swarm still spreads
+    assert kept.coverage[-1] > kept.coverage[0]
+
+
+@pytest.mark.parametrize("line_of_sight", [False, True])
+def test_incremental_links_match_batch(line_of_sight):
+    """The incremental link state after random moves equals a fresh link_graph (and brute force)."""
+    from hopopt.swarm import _LinkState
+
+    body = bodies.itokawa_like(subdivisions=3)
+    rng = np.random.default_rng(4)
+    p, _ = body.sample_surface(120, seed=2)
+    p = p[np.linalg.norm(p - p[0], axis=1) < 250.0].copy()
+    st = _LinkState(p, 60.0, 30.0, body=body, line_of_sight=line_of_sight, antenna_height=1.0)
+    for i in rng.permutation(len(p))[:40]:
+        x, _, _ = body.closest_point(p[i] + rng.uniform(-20, 20, 3))
+        st.move(i, x, st.neighbours_at(i, x))
+    links, deg = link_graph(p, 60.0, body=body, line_of_sight=line_of_sight)
+    np.testing.assert_array_equal(st.links(), links)
+    np.testing.assert_array_equal(st.deg, deg)
+    if not line_of_sight:
+        d = np.linalg.norm(p[:, None] - p[None], axis=2)
+        np.testing.assert_array_equal(deg, (d < 60.0).sum(1) - 1)
+
+
+@pytest.mark.parametrize("comm_range", [1.0, 10.0])
+def test_small_comm_range_coverage_memory_is_bounded(comm_range):
+    """Issue 15 class 5: deploy(b, 15, comm_range=1.0) ran out of memory in the coverage grid (a 0.05 m
+    grid of the whole body), comm_range=10 took 4 GB. Coverage now subdivides only near the rovers."""
+    b = bodies.itokawa_like()
+    res = deploy(b, 15, comm_range=comm_range, iterations=3, seed=0)
+    assert res.success, res.message
+    r_s = comm_range / 2
+    assert res.coverage[0] > 0 and np.all(res.coverage <= 15 * math.pi * r_s**2 * 1.01)
+    assert res.stats["coverage_cells_max"] < 100_000
+    # and the coverage is right: against a Monte Carlo count near the rovers
+    pts = res.positions[-1]
+    grid = CoverageGrid(b, r_s / 10)
+    assert grid.covered_area(pts, r_s) == pytest.approx(res.coverage[-1], rel=1e-12)
+
+
+def test_coverage_budget_error_names_the_argument(sphere):
+    with pytest.raises(ValueError, match="coverage_resolution=0.001 m needs more than max_cells"):
+        CoverageGrid(sphere, 0.001, max_cells=10_000).covered_area(np.array([[0.0, 0.0, 100.0]]), 5.0)
+
+
+def test_thousand_rovers_two_iterations():
+    """Issue 15 class 5: deploy(b, 1000, iterations=2) did not return within 300 s (the N x N link graph
+    was rebuilt twice per rover move). With KD-tree neighbour queries and incremental links it is a
+    ~10 s run; the result must be consistent (links by distance, degree rule, one network)."""
+    b = bodies.itokawa_like()
+    res = deploy(b, 1000, iterations=2, seed=0)
+    assert res.success, res.message
+    assert np.all(res.components == 1)
+    for t in (0, 2):
+        links, deg = link_graph(res.positions[t], 100.0)
+        np.testing.assert_array_equal(res.links[t], links)
+        np.testing.assert_array_equal(res.degree[t], deg)
+    assert res.degree[-1].min() >= 2
+    assert res.moves.max() <= 30.0 + 1e-9 and (res.moves > 0).sum() > 500
+
+
 def test_fig8_links_match_distances(fig8):
     for t in (0, 7, 15):
         p = fig8.positions[t]
