@@ -521,7 +521,7 @@ def virtual_forces(positions, degree, min_degree: int, *, block: int = 256) -> n
     min_degree : int
         ``D``: rovers with fewer links are attracted toward their ``D`` nearest rovers.
     block : int
-        Rows of the pairwise repulsion evaluated at once (memory ``block * N * 32`` bytes; the
+        Rows of the pairwise repulsion evaluated at once (memory ~``block * N * 40`` bytes; the
         global repulsion is O(N^2) work, 1e8 pair terms at N = 10,000).
 
     Returns
@@ -533,13 +533,14 @@ def virtual_forces(positions, degree, min_degree: int, *, block: int = 256) -> n
     p = np.asarray(positions, dtype=float)
     n = len(p)
     f = np.zeros((n, 3))
+    x, y, z = p.T
     for a in range(0, n, block):                        # Eq. 11 summed over j != i, in row blocks
         b = min(n, a + block)
-        diff = p[a:b, None, :] - p[None, :, :]          # r_i - r_j
-        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        dx, dy, dz = x[a:b, None] - x, y[a:b, None] - y, z[a:b, None] - z   # r_i - r_j
+        d2 = dx * dx + dy * dy + dz * dz
         d2[np.arange(b - a), np.arange(a, b)] = np.inf
-        d2 = np.maximum(d2, MIN_SEPARATION**2)
-        f[a:b] = np.einsum("ijk,ij->ik", diff, 1.0 / d2)
+        inv = 1.0 / np.maximum(d2, MIN_SEPARATION**2)
+        f[a:b, 0], f[a:b, 1], f[a:b, 2] = (dx * inv).sum(1), (dy * inv).sum(1), (dz * inv).sum(1)
     low = np.flatnonzero(np.asarray(degree) < min_degree)
     if len(low) and n > 1:                              # Eq. 12, toward the D nearest rovers
         k = min(min_degree, n - 1)
