@@ -360,7 +360,6 @@ def test_track_hop_with_stand_in_arc_and_spinning_sensor(itokawa_4k):
     """
     body = itokawa_4k
     pos, R = _scan_pose(body, seed=5, altitude=15.0)
-    n = R[:, 2]
     v = R[:, 0] * 0.5
     hop = SimpleNamespace(r0=pos, v0=v, tof=40.0)
     att = spinning_attitude(R, np.deg2rad(0.5))  # 0.5 deg/s about the sensor z
@@ -379,7 +378,9 @@ def test_track_hop_with_stand_in_arc_and_spinning_sensor(itokawa_4k):
     assert not res.pair_degenerate.any() and np.all(np.isfinite(res.position_sd))
     assert res.keyframes.sum() >= 3
     assert np.all(res.attitude_errors < np.deg2rad(0.2))
-    assert abs(n @ res.true_positions[0] - n @ pos) < 1e-12
+    # the spinning sensor really turned (0.5 deg/s over 40 s) and the estimate followed it
+    turned = rotation_angle(res.estimated_rotations[0].T @ res.estimated_rotations[-1])
+    assert np.rad2deg(turned) == pytest.approx(20.0, abs=0.2)
 
 
 def test_track_hop_rejects_bad_input():

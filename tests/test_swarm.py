@@ -317,18 +317,25 @@ def test_execute_hops_small_case(sphere):
     assert n_moves > 0, "no rover moved"
     flown = [h for it in res.hops for h in it if h.admissible]
     assert len(flown) == n_moves
-    assert res.hop_results == [h.hop for h in flown]
-    assert res.total_delta_v == pytest.approx(sum(h.delta_v for h in flown))
+    # the flown hops are exactly the recorded moves: each starts where its rover stood before the
+    # iteration and ends where it stands after (checked against the position history, not the records)
+    assert len(res.hop_results) == n_moves
+    moved = {(t + 1, i) for t, i in zip(*np.nonzero(res.moves > 0), strict=True)}
+    assert {(h.iteration, h.rover) for h in flown} == moved
+    # the total is the sum of the launch speeds of the hops themselves
+    assert res.total_delta_v == pytest.approx(sum(float(np.linalg.norm(h.hop.v0)) for h in flown))
     for h in flown:
         hop = h.hop
         assert hop.success
-        np.testing.assert_allclose(res.positions[h.iteration, h.rover], h.r_to, atol=0)
+        np.testing.assert_allclose(hop.r0, res.positions[h.iteration - 1, h.rover], atol=1e-9)
+        np.testing.assert_allclose(hop.rf, res.positions[h.iteration, h.rover], atol=1e-9)
         assert np.linalg.norm(hop.v0) < hop.escape_speed
         assert hop.launch_angle <= math.radians(45.0) + 1e-12
         assert hop.landing_angle <= math.radians(45.0) + 1e-12
         assert hop.miss < 1e-2
-        assert h.delta_v == pytest.approx(np.linalg.norm(hop.v0))
-        assert res.delta_v[h.iteration - 1, h.rover] == h.delta_v > 0
+        # an independent integrator (LSODA) flies the launch velocity to the recorded landing point
+        assert hop.verify(sphere) < 2e-2
+        assert res.delta_v[h.iteration - 1, h.rover] == pytest.approx(np.linalg.norm(hop.v0)) and h.delta_v > 0
     for it in res.hops:
         for h in it:
             if not h.admissible:
