@@ -208,14 +208,16 @@ def hop_table(body, rate, args):
     hop = figure3_hop(grav)
     print(f"\n## Drift over the Figure 3 hop ({np.linalg.norm(hop.rf - hop.r0):.0f} m chord, tof {hop.tof:.0f} s, "
           f"{rate} Hz, scans of {body.name}, keyframes every 5 m, launch error 2 % / 2 deg, seed {args.seed})\n")
-    print("| method | ICP | max error [m] | final error [m] | time per pair [s] | failed pairs |")
-    print("|---|---|---|---|---|---|")
+    print("| method | ICP | max error [m] | final error [m] | time per pair [s] | failed pairs | degenerate pairs "
+          "| success |")
+    print("|---|---|---|---|---|---|---|---|")
     for method in args.hop_methods.split(","):
         for name, reg in (("hopopt", None), ("Open3D", o3d_register(args.voxel, 1.0))):
             tr = track_hop(grav, hop, rate_hz=rate, terrain=body, seed=args.seed + 1, method=method,
                            voxel_size=args.voxel, register=reg, progress=True)
             print(f"| {method} | {name} | {tr.max_error:.3f} | {tr.final_error:.3f} | "
-                  f"{np.nanmean(tr.pair_wall_time):.3f} | {int((~tr.pair_converged).sum())} |", flush=True)
+                  f"{np.nanmean(tr.pair_wall_time):.3f} | {tr.stats['failed']} | {tr.stats['degenerate']} | "
+                  f"{tr.success} |", flush=True)
 
 
 if __name__ == "__main__":

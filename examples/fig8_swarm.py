@@ -5,7 +5,10 @@ Itokawa model (Q=64, 49,152 facets); communication range r_c = 100 m, hops of
 at most 30 m, at least D = 2 links per rover, 15 iterations. Panels for
 iterations 1, 3, ..., 15 show the rovers (yellow squares) and the active links
 (red lines) over the mesh; a second figure plots the covered area against the
-iteration. PNGs and a table (CSV and Markdown) go to ``--out``.
+iteration. PNGs and a table (CSV and Markdown, with the number of link-graph components per
+iteration) go to ``--out``. The link graph is kept connected (``deploy``'s default); with
+``--allow-split`` the degree rule alone applies, under which this swarm used to split into 3
+networks from iteration 10.
 
 Usage::
 
@@ -108,7 +111,9 @@ def main(argv=None) -> int:
     ap.add_argument("--hop-gravity", default="exact", choices=["exact", "fast", "point_mass"],
                     help="gravity field for the hops (with --hops)")
     ap.add_argument("--line-of-sight", action="store_true", help="links need line of sight")
-    ap.add_argument("--keep-connected", action="store_true", help="moves must not split the link graph")
+    ap.add_argument("--allow-split", action="store_true",
+                    help="drop the default connectivity rule (moves may split the link graph; the result then "
+                         "reports success=False when it ends split)")
     args = ap.parse_args(argv)
 
     body, real = load_body(args.fast)
@@ -119,7 +124,7 @@ def main(argv=None) -> int:
     res = deploy(body, args.rovers, comm_range=args.comm_range, sensing_range=args.sensing_range,
                  max_hop=args.max_hop, min_degree=args.min_degree, iterations=args.iterations, seed=args.seed,
                  execute_hops=args.hops, progress=True, line_of_sight=args.line_of_sight,
-                 keep_connected=args.keep_connected)
+                 keep_connected=not args.allow_split)
     print(f"deploy: {time.perf_counter() - t0:.2f} s; success={res.success}: {res.message}")
 
     out = args.out
@@ -205,7 +210,8 @@ def main(argv=None) -> int:
     for k, t in enumerate(shown):
         ax = fig.add_subplot(nrow, ncol, k + 1, projection="3d", computed_zorder=False)
         draw_panel(ax, mesh, res.positions[t], res.links[t],
-                   f"iteration {t}: {res.coverage[t] / 1e3:.1f}e3 m$^2$, min degree {res.degree[t].min()}",
+                   f"iteration {t}: {res.coverage[t] / 1e3:.1f}e3 m$^2$, min degree {res.degree[t].min()}, "
+                   f"{res.components[t]} network{'s' if res.components[t] > 1 else ''}",
                    view_dir, elev, azim)
     fig.suptitle(f"{args.rovers} rovers on {body.name}: r_c = {args.comm_range:g} m, hop <= {args.max_hop:g} m, "
                  f"D = {args.min_degree}")
