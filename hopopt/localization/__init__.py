@@ -13,6 +13,7 @@ from .icp import (
     PreparedCloud,
     estimate_normals,
     icp,
+    observability,
     rotation_angle,
     so3_exp,
     so3_log,
@@ -24,6 +25,6 @@ from .track import LaunchError, TrackResult, spinning_attitude, surface_frame, t
 
 __all__ = [
     "DEFAULT_METHOD", "ICPResult", "LaunchError", "Lidar", "PreparedCloud", "TrackResult", "estimate_normals",
-    "icp", "rotation_angle", "so3_exp", "so3_log", "spinning_attitude", "surface_frame", "to_transform",
-    "track_hop", "voxel_downsample",
+    "icp", "observability", "rotation_angle", "so3_exp", "so3_log", "spinning_attitude", "surface_frame",
+    "to_transform", "track_hop", "voxel_downsample",
 ]

@@ -36,6 +36,19 @@ point-to-point 36 cm, point-to-plane 0.35 cm, GICP 0.32 cm (max over pairs 124 /
 biased because the LiDAR's sampling pattern moves with the sensor, as the paper's
 method is; it is kept for reference.
 
+Conditioning and observability (issue 15)
+    Every step is linearised about the target centroid (rotations act as
+    ``x -> Exp(w)(x - c) + c``), so clouds kilometres from the origin (Eros body-frame
+    coordinates) are solved as exactly as clouds near it; about the origin the normal
+    matrix had a condition number ~|x|^2 / spread^2 and the plane objectives lost the rotation
+    (0.16 deg found for 0.5 deg at 5 km, reported converged). The covariance is returned about
+    the origin. Each iteration also forms the normalised plane information of the matched
+    points (:func:`observability`); directions with an eigenvalue below
+    ``degeneracy_threshold`` (a plane's two translations and its normal rotation, a cylinder's
+    axis) get no step: they stay at ``init`` (the motion prior) instead of being fitted to noise or
+    to the sampling pattern, and the result says ``degenerate=True``, ``converged=False`` and names
+    them.
+
 Only NumPy and SciPy are used (``scipy.spatial.cKDTree``, ``workers=-1``).
 """
 

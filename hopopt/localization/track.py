@@ -120,7 +120,9 @@ class TrackResult:
         1-sigma position uncertainty of the estimate, accumulated along the keyframe chain from
         the ICP covariances (translation plus keyframe attitude times lever arm); ``inf`` from the
         first registration that fell back to the prior or was degenerate (the estimate is then
-        partly the plan's, with no measured bound).
+        partly the plan's, with no measured bound). A lower bound: the ICP covariance ignores
+        correlated errors (measured over the Figure 3 hop at 0.05 Hz: 0.03 m at the end against an
+        actual 0.09 m).
     n_points : (n,) int
         Raw LiDAR points per scan.
     v0_planned, v0_true : (3,) float [m/s]
@@ -149,9 +151,6 @@ class TrackResult:
     pair_covariances: np.ndarray
     n_points: np.ndarray
     keyframes: np.ndarray
-    pair_degenerate: np.ndarray
-    pair_observability: np.ndarray
-    position_sd: np.ndarray
     v0_planned: np.ndarray
     v0_true: np.ndarray
     method: str
@@ -159,6 +158,9 @@ class TrackResult:
     message: str
     wall_time: float
     options: dict = field(default_factory=dict, repr=False)
+    pair_degenerate: np.ndarray = field(default_factory=lambda: np.zeros(0, bool), repr=False)
+    pair_observability: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    position_sd: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
     def iterations(self) -> int:
@@ -460,9 +462,9 @@ def track_hop(body, hop, rate_hz: float = 0.5, lidar: Lidar | None = None, attit
     else:
         message += f"; 1-sigma position uncertainty at the end {pos_sd[-1]:.3g} m"
     return TrackResult(times, p_true, p_plan, p_est, np.linalg.norm(err_xyz, axis=1), err_xyz, att_err, R_est,
-                       conv, iters, rmse, fit, pwt, perr, covs, npts, is_key, degen, obs_min, pos_sd, v0.copy(),
-                       v_true, method, success,
+                       conv, iters, rmse, fit, pwt, perr, covs, npts, is_key, v0.copy(), v_true, method, success,
                        message, time.perf_counter() - t_start,
                        {"rate_hz": rate_hz, "local_map": local_map, "voxel_size": vox,
                         "keyframe_distance": keyframe_distance, "lidar": repr(lidar),
-                        "launch_error": launch_error, "t_end": t_end, **opts})
+                        "launch_error": launch_error, "t_end": t_end, **opts},
+                       pair_degenerate=degen, pair_observability=obs_min, position_sd=pos_sd)
