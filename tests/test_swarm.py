@@ -119,6 +119,38 @@ def test_incremental_links_match_batch(line_of_sight):
         np.testing.assert_array_equal(deg, (d < 60.0).sum(1) - 1)
 
 
+def test_connectivity_check_matches_graph_components():
+    """_LinkState's local reconnection search agrees with scipy's connected components on random moves."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from hopopt.swarm import _LinkState
+
+    rng = np.random.default_rng(7)
+    n_checked = {True: 0, False: 0}
+    for trial in range(6):
+        xy = rng.uniform(-60, 60, (25, 2))
+        p = np.c_[xy, np.full(25, 100.0)]
+        st = _LinkState(p, 25.0, 20.0)
+        floor = np.zeros(25, int)
+        for _ in range(40):
+            i = int(rng.integers(25))
+            x = p[i] + np.r_[rng.uniform(-20, 20, 2), 0.0]
+            new = st.neighbours_at(i, x)
+            ok = st.admissible(i, new, floor, keep_connected=True)
+            links_after = [(a, b) for a, b in st.links().tolist() if i not in (a, b)] + [(i, j) for j in new]
+            la = np.array(links_after, int).reshape(-1, 2)
+            g = coo_matrix((np.ones(len(la)), (la[:, 0], la[:, 1])), shape=(25, 25))
+            lab = connected_components(g, directed=False)[1]
+            lost = st.nbrs[i] - new
+            expected = all(lab[j] == lab[i] for j in lost)
+            assert ok == expected, (trial, i, lost, new)
+            n_checked[ok] += 1
+            if ok or rng.random() < 0.3:  # also apply some splitting moves so later graphs are varied
+                st.move(i, x, new)
+    assert n_checked[True] > 20 and n_checked[False] > 5, n_checked
+
+
 @pytest.mark.parametrize("comm_range", [1.0, 10.0])
 def test_small_comm_range_coverage_memory_is_bounded(comm_range):
     """Issue 15 class 5: deploy(b, 15, comm_range=1.0) ran out of memory in the coverage grid (a 0.05 m
