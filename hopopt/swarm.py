@@ -265,7 +265,7 @@ def _line_of_sight(body, a_from: np.ndarray, a_to: np.ndarray) -> np.ndarray:
 
 
 def link_graph(positions, comm_range: float, *, body=None, line_of_sight: bool = False,
-               antenna_height: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+               antenna_height: float = 1.0, max_links: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Communication links and degrees (pairs found with a KD-tree: memory O(N + links)).
 
     Parameters
@@ -279,6 +279,9 @@ def link_graph(positions, comm_range: float, *, body=None, line_of_sight: bool =
         Also require that the segment between the antennas does not cross the mesh.
     antenna_height : float [m]
         Antenna height above the surface along the facet normal (line of sight only).
+    max_links : int, optional
+        Budget: more pairs within ``comm_range`` raise ValueError (counted by the tree before any
+        pair is stored).
 
     Returns
     -------
@@ -291,7 +294,15 @@ def link_graph(positions, comm_range: float, *, body=None, line_of_sight: bool =
         raise ValueError("line_of_sight=True needs body=<Body>")
     if n < 2:
         return np.zeros((0, 2), dtype=int), np.zeros(n, dtype=int)
-    pairs = cKDTree(p).query_pairs(comm_range, output_type="ndarray")
+    tree = cKDTree(p)
+    if max_links is not None:
+        n_pairs = (int(tree.count_neighbors(tree, comm_range)) - n) // 2
+        if n_pairs > max_links:
+            raise ValueError(f"{n_pairs:,} rover pairs are within comm_range={comm_range:g} m, more than "
+                             f"max_links={max_links:,} (~100 bytes each in the link sets): spread the initial "
+                             "layout (patch_radius, e.g. comm_range * sqrt(n_rovers / 1000)), lower comm_range "
+                             "or raise max_links")
+    pairs = tree.query_pairs(comm_range, output_type="ndarray")
     if len(pairs):
         pairs = np.sort(pairs, axis=1)
         pairs = pairs[_pair_distances(p, pairs[:, 0], pairs[:, 1]) < comm_range]
@@ -323,10 +334,11 @@ class _LinkState:
     """
 
     def __init__(self, p: np.ndarray, comm_range: float, max_hop: float, body=None, line_of_sight: bool = False,
-                 antenna_height: float = 1.0):
+                 antenna_height: float = 1.0, max_links: int | None = None):
         self.p, self.r, self.slack = p, comm_range, max_hop
         self.body, self.los, self.h = body, line_of_sight, antenna_height
-        links, deg = link_graph(p, comm_range, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height)
+        links, deg = link_graph(p, comm_range, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height,
+                                max_links=max_links)
         both = np.concatenate([links, links[:, ::-1]]) if len(links) else np.zeros((0, 2), dtype=int)
         both = both[np.argsort(both[:, 0], kind="stable")]
         cuts = np.searchsorted(both[:, 0], np.arange(len(p) + 1))
@@ -620,7 +632,7 @@ def _check_int(value, name: str, minimum: int) -> int:
 
 def random_layout(body, n_rovers: int, comm_range: float, min_degree: int, *, patch_radius: float | None = None,
                   seed=None, line_of_sight: bool = False, antenna_height: float = 1.0,
-                  connected: bool = False) -> np.ndarray:
+                  connected: bool = False, max_links: int | None = None) -> np.ndarray:
     """Random surface positions in a compact patch where every rover has ``min_degree`` links.
 
     A landing site is drawn uniformly (by area) on the surface and ``n_rovers``
@@ -656,7 +668,7 @@ def random_layout(body, n_rovers: int, comm_range: float, min_degree: int, *, pa
             continue
         pts = pts[:n_rovers]
         links, deg = link_graph(pts, comm_range, body=body, line_of_sight=line_of_sight,
-                                antenna_height=antenna_height)
+                                antenna_height=antenna_height, max_links=max_links)
         if deg.min() >= min_degree and (not connected or _n_components(links, n_rovers) == 1):
             return pts
     raise ValueError(f"no random layout of {n_rovers} rovers within patch_radius={radius:g} m gave every rover "
@@ -687,7 +699,8 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
            progress: bool = False, line_of_sight: bool = False, antenna_height: float = 1.0,
            keep_connected: bool = True, max_backtracks: int = 6, patch_radius: float | None = None,
            coverage_resolution: float | None = None, cone_deg: float = 45.0,
-           hop_options: dict | None = None, max_coverage_cells: int = 2_000_000) -> SwarmResult:
+           hop_options: dict | None = None, max_coverage_cells: int = 2_000_000,
+           max_links: int = 2_000_000) -> SwarmResult:
     """Spread ``n_rovers`` over the surface with virtual forces while keeping ``min_degree`` links each.
 
     The rules (force signs, step, degree constraint, links, coverage, hops)
@@ -745,6 +758,10 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
     max_coverage_cells : int
         Memory budget of the coverage computation (sub-facets alive at once, see
         :class:`CoverageGrid`); exceeding it raises ValueError naming ``coverage_resolution``.
+    max_links : int
+        Memory budget of the link graph (pairs within ``comm_range`` at the start; ~100 bytes
+        each): a denser layout raises ValueError naming ``patch_radius``. The default 2,000,000
+        allows 1,000 rovers in one ``comm_range`` patch (136,000 links measured) but not 10,000.
 
     Returns
     -------
@@ -764,6 +781,8 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                          f"{min_degree} links among {n_rovers - 1} others); add rovers or lower min_degree")
     iterations = _check_int(iterations, "iterations", 0)
     max_backtracks = _check_int(max_backtracks, "max_backtracks", 0)
+    max_links = _check_int(max_links, "max_links", 1)
+    max_coverage_cells = _check_int(max_coverage_cells, "max_coverage_cells", 1)
     comm_range = positive(comm_range, "comm_range", "m")
     max_hop = positive(max_hop, "max_hop", "m")
     sensing_range = comm_range / 2.0 if sensing_range is None else positive(sensing_range, "sensing_range", "m")
@@ -790,7 +809,8 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
     # ------------------------------------------------------------ initial layout
     if initial is None:
         p = random_layout(body, n_rovers, comm_range, min_degree, patch_radius=patch_radius, seed=seed,
-                          line_of_sight=line_of_sight, antenna_height=antenna_height, connected=keep_connected)
+                          line_of_sight=line_of_sight, antenna_height=antenna_height, connected=keep_connected,
+                          max_links=max_links)
     else:
         p0, _ = as_points(initial, "initial")
         if p0.shape[0] != n_rovers:
@@ -805,7 +825,8 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
         _check_reachable(p, comm_range, min_degree, iterations, max_hop)
     p = np.array(p, dtype=float)
 
-    state = _LinkState(p, comm_range, max_hop, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height)
+    state = _LinkState(p, comm_range, max_hop, body=body, line_of_sight=line_of_sight, antenna_height=antenna_height,
+                       max_links=max_links)
     grid = CoverageGrid(body, coverage_resolution, max_cells=max_coverage_cells)
     positions = np.zeros((iterations + 1, n_rovers, 3))
     degree = np.zeros((iterations + 1, n_rovers), dtype=int)
@@ -922,7 +943,8 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                   min_degree=min_degree, alpha=alpha, iterations=iterations, seed=seed, execute_hops=execute_hops,
                   hop_tof=tofs, line_of_sight=line_of_sight, antenna_height=antenna_height,
                   keep_connected=keep_connected, max_backtracks=max_backtracks, patch_radius=patch_radius,
-                  coverage_resolution=coverage_resolution, cone_deg=math.degrees(cone_rad))
+                  coverage_resolution=coverage_resolution, cone_deg=math.degrees(cone_rad),
+                  max_coverage_cells=max_coverage_cells, max_links=max_links)
     return SwarmResult(positions=positions, links=links_hist, degree=degree, components=components,
                        coverage=coverage, coverage_fraction=coverage / grid.total_area, moves=moves, forces=forces,
                        backtracks=backtracks, hops=hops, delta_v=delta_v, degree_reached=degree_reached,

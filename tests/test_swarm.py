@@ -167,6 +167,15 @@ def test_small_comm_range_coverage_memory_is_bounded(comm_range):
     assert grid.covered_area(pts, r_s) == pytest.approx(res.coverage[-1], rel=1e-12)
 
 
+def test_link_budget_error_names_the_argument(sphere):
+    """A layout with more pairs in range than max_links is refused before the pairs are stored."""
+    pts, _ = sphere.sample_surface(300, seed=0)
+    with pytest.raises(ValueError, match=r"rover pairs are within comm_range=500 m, more than max_links=1,000"):
+        deploy(sphere, 300, comm_range=500.0, iterations=1, initial=pts, max_links=1000)
+    links, _ = link_graph(pts, 500.0, max_links=300 * 299 // 2)  # exactly at the budget: fine
+    assert len(links) == 300 * 299 // 2
+
+
 def test_coverage_budget_error_names_the_argument(sphere):
     with pytest.raises(ValueError, match="coverage_resolution=0.001 m needs more than max_cells"):
         CoverageGrid(sphere, 0.001, max_cells=10_000).covered_area(np.array([[0.0, 0.0, 100.0]]), 5.0)
