@@ -360,8 +360,9 @@ class ICPResult:
         Inlier fraction: source points (after downsampling) with a target neighbour within the final gate.
     iterations : int
     converged : bool
-        The step fell below ``tolerance`` at the final gate with enough overlap.
-        ``False`` also when the clouds do not overlap; then ``R, t`` are the initial guess.
+        The step fell below ``tolerance`` at the final gate with enough overlap and every rigid
+        motion was observed. ``False`` also when the clouds do not overlap (then ``R, t`` are the
+        initial guess) or the geometry is degenerate (``degenerate``; see ``status``).
     message : str
     covariance : (6, 6) float
         Covariance of the estimate, ordered (rotation vector [rad], translation [m]) of a small
