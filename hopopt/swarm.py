@@ -365,14 +365,20 @@ class _LinkState:
             idx = idx[ok]
         return set(idx.tolist())
 
-    def admissible(self, i: int, new: set, floor: np.ndarray, keep_connected: bool) -> bool:
-        """The degree rule (and connectivity) after moving ``i`` to a place with neighbours ``new``."""
+    def admissible(self, i: int, new: set, min_degree, keep_connected: bool) -> bool:
+        """The degree rule (and connectivity) after moving ``i`` to a place with neighbours ``new``.
+
+        ``min_degree`` is ``D`` (int) or a per-rover floor array; every rover ``k`` must keep
+        ``min(D, degree_k now)`` links.
+        """
         old = self.nbrs[i]
-        if len(new) < floor[i]:
+        floor = (lambda k: min(int(self.deg[k]), min_degree)) if np.isscalar(min_degree) else \
+            (lambda k: int(min_degree[k]))
+        if len(new) < floor(i):
             return False
         lost = old - new
         for j in lost:
-            if self.deg[j] - 1 < floor[j]:
+            if self.deg[j] - 1 < floor(j):
                 return False
         return not (keep_connected and lost and not self._reconnected(i, lost, new))
 
@@ -881,7 +887,6 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                 continue
             if ns > max_hop:
                 step *= max_hop / ns
-            floor = np.minimum(state.deg, min_degree)
             accepted = None
             for k in range(max_backtracks + 1):
                 cand = first[i] if k == 0 else _surface_step(body, p[i], step * 0.5**k, max_hop)
@@ -889,7 +894,7 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
                     continue
                 n_trials += 1
                 new = state.neighbours_at(i, cand)
-                if not state.admissible(i, new, floor, keep_connected):
+                if not state.admissible(i, new, min_degree, keep_connected):
                     continue
                 accepted = (k, cand, new)
                 break
