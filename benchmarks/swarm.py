@@ -83,8 +83,10 @@ def scale(ns: list[int], iterations: int, seed: int) -> None:
               "10k, memory block x N; a Barnes-Hut tree or a cut-off would make it O(N log N)); moves and links "
               "are O(N x neighbours) in a per-rover Python loop (closest-point query, neighbour sets); memory is "
               "O(N + links), no N x N array. At N = 10,000 the default initial patch (radius r_c) would put every "
-              "rover within 2 r_c of all others, ~1e7 links (deploy refuses above max_links=2e6): pass "
-              "patch_radius ~ r_c * sqrt(N / 1000) so the start is as dense as at N = 1000.")
+              "rover within 2 r_c of all others, ~1e7 links (deploy refuses above max_links=2e6), and even spread "
+              "over Itokawa with r_c = 100 m each rover would have ~800 links (measured: N=3000, patch 173 m, "
+              "578k links, 3 iterations 154 s, 363 MB at load 13): keep the neighbourhood of the N = 1000 run "
+              "with r_c ~ 100 m * sqrt(1000 / N) and patch_radius ~ r_c * sqrt(N / 1000).")
 
 
 def models(args) -> None:
