@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import as_points, positive
+from . import _validate as V
+from ._validate import positive
 from .dynamics import Trajectory, is_piecewise_cubic, propagate, sample_arc
 from .geometry import local_normals, min_signed_height
 
@@ -36,6 +37,54 @@ COARSE_SWITCH = 1.0
 #: settings, 8 % at tol 1 mm, same iterations)
 FAR_RTOL = 1e-5
 FAR_SWITCH = 10.0
+
+
+#: largest rtol trusted for a miss of ``tol`` [m] is TRUSTED_RTOL_PER_M * tol: the measured integration error
+#: of the arrival point (see :func:`fine_rtol`) is <= 5e4 m times rtol, so this keeps it below tol / 4
+TRUSTED_RTOL_PER_M = 5e-6
+#: ``solve_hop`` rejects a tof longer than this many orbital periods 2 pi sqrt(R^3 / GM) at the body's
+#: circumscribing radius R (a ballistic hop is a fraction of one; longer arcs are orbits)
+MAX_TOF_PERIODS = 10.0
+#: ``solve_hop`` rejects a spin faster than this multiple of the break-up rate sqrt(GM / R^3) (centrifugal
+#: acceleration at R more than 100x gravity: every equatorial point flings the rover off)
+MAX_SPIN_BREAKUP = 10.0
+#: default budget of gravity evaluations of one ``solve_hop`` call (a Figure 2 hop needs ~5e3)
+MAX_EVALUATIONS = 1_000_000
+#: integrators ``solve_hop`` accepts (compiled: RK45, DOP853; the others run in SciPy)
+METHODS = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+
+
+def trusted_rtol(tol: float) -> float:
+    """Loosest propagation tolerance whose arrival error is below ``tol`` [m] / 4 (see :data:`TRUSTED_RTOL_PER_M`).
+
+    A looser ``rtol`` passed to :func:`solve_hop` is capped to this value, so that the reported
+    ``miss`` is the miss of a trustworthy arc (``HopResult.rtol`` records the tolerance used).
+    """
+    return float(np.clip(TRUSTED_RTOL_PER_M * tol, 1e-12, 1e-5))
+
+
+def check_dynamics(body, tof: float) -> None:
+    """``ValueError`` when ``tof`` [s] or the body's spin is far outside the scale of a ballistic hop.
+
+    The dynamical time of the body is T = 2 pi sqrt(R^3 / GM) (the period of an orbit grazing its
+    circumscribing radius R) and its break-up spin rate w_b = sqrt(GM / R^3). A hop lasts a fraction of
+    T: ``tof`` > :data:`MAX_TOF_PERIODS` T is an orbit-length arc that would cost millions of gravity
+    evaluations. A spin above :data:`MAX_SPIN_BREAKUP` w_b (e.g. a rotation period of 1 s) flings a
+    surface rover off, and its arcs take ~w tof steps.
+    """
+    gm, R = float(body.gm), float(body.radius)
+    wb = np.sqrt(gm / R**3)
+    T = 2 * np.pi / wb
+    if tof > MAX_TOF_PERIODS * T:
+        raise ValueError(f"tof={tof:g} s is {tof / T:.3g} orbital periods of {body.name} (2 pi sqrt(R^3/GM) = "
+                         f"{T:.4g} s at R = {R:.4g} m): a ballistic hop lasts a fraction of one; pass a tof below "
+                         f"{MAX_TOF_PERIODS * T:.4g} s")
+    w = float(body.spin_rate)
+    if w > MAX_SPIN_BREAKUP * wb:
+        raise ValueError(f"{body.name} spins at {w:.4g} rad/s (rotation_period={body.rotation_period:g} s), "
+                         f"{w / wb:.3g} times its break-up rate sqrt(GM/R^3) = {wb:.3g} rad/s: a surface rover "
+                         f"is flung off, no hop exists; check rotation_period (seconds; inf for no spin), it must "
+                         f"be >= {2 * np.pi / (MAX_SPIN_BREAKUP * wb):.4g} s")
 
 
 def fine_rtol(tol: float) -> float:
@@ -96,6 +145,9 @@ class HopResult:
         polish field after each polish step.
     v0_guess : (3,) float [m/s]
         The rotating-frame Lambert guess.
+    rtol : float
+        Propagation tolerance of the arc that measured ``miss`` (a looser ``rtol`` than
+        :func:`trusted_rtol` of the tolerance is capped to it, and the message says so).
     """
 
     r0: np.ndarray
@@ -120,6 +172,7 @@ class HopResult:
     polish_iterations: int = 0
     history: list = field(default_factory=list)
     v0_guess: np.ndarray | None = None
+    rtol: float = float("nan")
     _traj: Trajectory | None = field(default=None, repr=False, compare=False)
     _body: object = field(default=None, repr=False, compare=False)
 
@@ -277,7 +330,8 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
               rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
               polish_nodes: int = 64, clearance: bool = True, disturbance=None,
-              fast_start: bool | None = None, method: str = "RK45", polish_rtol: float | None = None) -> HopResult:
+              fast_start: bool | None = None, method: str = "RK45", polish_rtol: float | None = None,
+              max_evaluations: int = MAX_EVALUATIONS, max_wall_time: float | None = None) -> HopResult:
     """Launch velocity that carries a rover from ``r0`` to ``rf`` in ``tof`` on ``body``.
 
     Parameters
@@ -299,9 +353,12 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         Lambert transfer direction.
     surface_tol : float [m]
     rtol : float, optional
-        Propagation tolerance of the final iterations; default
+        Propagation tolerance of the final iterations, in (0, 0.1]; default
         :func:`fine_rtol` of ``tol`` (1e-9 for the default 1 mm), which keeps
-        the integration error of the arrival point >= 40x below ``tol``.
+        the integration error of the arrival point >= 40x below ``tol``. A value
+        looser than :func:`trusted_rtol` of ``tol`` is capped to it (the miss of
+        a looser arc says nothing about the true miss); the message says so and
+        ``HopResult.rtol`` records the tolerance of the measuring arc.
     polish_with : Body, optional
         After converging on ``body`` (e.g. the fast field), polish on this
         body's field (e.g. the exact one) until the miss there is below
@@ -339,6 +396,13 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         keeps DOP853 far below its order, and Dormand-Prince 5(4) needs about
         half its evaluations at every tolerance from 1e-7 to 1e-10 (measured
         on the Figure 2 hops, full Gaskell Itokawa).
+    max_evaluations : int
+        Budget of gravity evaluations (default :data:`MAX_EVALUATIONS`); when
+        it is used up the solve stops with ``success=False`` and a message
+        saying so (or :class:`HopError` with ``on_failure="raise"``).
+    max_wall_time : float [s], optional
+        Wall-time budget, checked between arcs (default: none; the evaluation
+        budget keeps a solve reproducible, a wall budget does not).
 
     Returns
     -------
@@ -347,20 +411,50 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     Raises
     ------
     ValueError
-        Bad input: off-surface points, tof <= 0, non-finite numbers.
+        Bad input, named in the message: a non-Body ``body``, points that are not
+        finite (3,) vectors or lie off the surface, non-finite, non-positive or
+        non-numeric tolerances and budgets, an unknown option, a ``tof`` longer than
+        :data:`MAX_TOF_PERIODS` orbital periods or a spin above
+        :data:`MAX_SPIN_BREAKUP` times the break-up rate (:func:`check_dynamics`).
     HopError
         With ``on_failure="raise"``, when no converged hop is found.
     """
     t_start = time.perf_counter()
-    (r0,), _ = as_points(r0, "r0")
-    (rf,), _ = as_points(rf, "rf")
+    V.body(body, "body")
+    r0 = V.vector3(r0, "r0")
+    rf = V.vector3(rf, "rf")
     tof = positive(tof, "tof", "s")
-    if on_failure not in ("raise", "return"):
-        raise ValueError(f"on_failure={on_failure!r}: use 'raise' or 'return'")
-    if not tol > 0:
-        raise ValueError(f"tol must be > 0 [m], got {tol!r}")
+    on_failure = V.choice(on_failure, "on_failure", ("raise", "return"))
+    tol = positive(tol, "tol", "m")
+    max_iter = V.nonnegative_int(max_iter, "max_iter")
+    guess = V.optional(V.vector3, guess, "guess", "m/s")
+    way = V.choice(way, "way", ("short", "long"))
+    surface_tol = V.nonnegative(surface_tol, "surface_tol", "m")
+    rtol = V.optional(V.rtol, rtol, "rtol")
+    polish_rtol = V.optional(V.rtol, polish_rtol, "polish_rtol")
+    V.optional(V.body, polish_with, "polish_with")
+    polish_tol = positive(polish_tol, "polish_tol", "m")
+    max_polish = V.nonnegative_int(max_polish, "max_polish")
+    polish_nodes = V.nonnegative_int(polish_nodes, "polish_nodes")
+    clearance = V.boolean(clearance, "clearance")
+    fast_start = V.optional(V.boolean, fast_start, "fast_start")
+    method = V.choice(method, "method", METHODS)
+    max_evaluations = V.positive_int(max_evaluations, "max_evaluations")
+    max_wall_time = V.optional(positive, max_wall_time, "max_wall_time", "s")
+    check_dynamics(body, tof)
     _check_surface(body, r0, "r0", surface_tol)
     _check_surface(body, rf, "rf", surface_tol)
+    notes = []
+    # a loose rtol would measure the miss on an arc whose own error exceeds tol: cap it (issue 15, class 3)
+    for nm, val, t_ in (("rtol", rtol, tol), ("polish_rtol", polish_rtol, polish_tol)):
+        if val is not None and val > trusted_rtol(t_):
+            notes.append(f"{nm}={val:g} capped to {trusted_rtol(t_):.3g} (the loosest that measures a miss of "
+                         f"{t_:g} m)")
+            log.info("solve_hop: %s", notes[-1])
+    if rtol is not None:
+        rtol = min(rtol, trusted_rtol(tol))
+    if polish_rtol is not None:
+        polish_rtol = min(polish_rtol, trusted_rtol(polish_tol))
     model = body.gravity
     if fast_start is None:
         fast_start = (polish_with is None and model.name == "exact" and len(body.mesh.faces) >= FAST_START_FACETS
@@ -374,8 +468,11 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
                         rtol=max(COARSE_RTOL, fine_rtol(tol)),
                         polish_rtol=0.1 * fine_rtol(tol) if rtol is None else rtol, polish_with=body, polish_tol=tol,
                         max_polish=max_polish, polish_nodes=polish_nodes, clearance=clearance,
-                        disturbance=disturbance, fast_start=False, method=method)
+                        disturbance=disturbance, fast_start=False, method=method, max_evaluations=max_evaluations,
+                        max_wall_time=max_wall_time)
         res.wall_time = time.perf_counter() - t_start
+        if notes:
+            res.message += "; " + "; ".join(notes)
         return res if res.success else _fail(on_failure, res)
     n_eval0 = getattr(model, "evaluations", 0)
 
@@ -384,15 +481,18 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         v, _ = hop_guess(body.gm, body.omega, r0, rf, tof, center=body.center_of_mass, way=way)
         v = np.asarray(v, dtype=float)
     else:
-        (v,), _ = as_points(guess, "guess")
+        v = guess
     v_guess = v.copy()
 
     # Far from the answer a loose tolerance is enough to point Newton the right way;
     # once the miss is below COARSE_SWITCH the iterations run at ``rtol``.
     rtol_polish = float(polish_rtol) if polish_rtol is not None else 0.1 * fine_rtol(polish_tol) if rtol is None \
         else float(rtol)
+    rtol_polish = min(rtol_polish, trusted_rtol(polish_tol))
     rtol = fine_rtol(tol) if rtol is None else float(rtol)
     first = {}  # first accepted step of the last arc at each tolerance: where the next one starts
+
+    arc_rtol = {}  # id(trajectory) -> its rtol
 
     def shoot(vel, fine, far=False):
         rt = rtol if fine else max(rtol, FAR_RTOL if far else COARSE_RTOL)
@@ -400,7 +500,19 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
                        method=method)
         if len(tr.t) > 1:
             first[rt] = float(tr.t[1] - tr.t[0])
+        arc_rtol[id(tr)] = rt
         return tr, rf - tr.final_state[:3]
+
+    def over_budget() -> str | None:
+        used = getattr(model, "evaluations", 0) - n_eval0
+        if used > max_evaluations:
+            return (f"evaluation budget exhausted: {used} gravity evaluations > max_evaluations={max_evaluations} "
+                    f"after {it} Newton iterations (miss {miss:.4g} m); raise max_evaluations or check tof")
+        el = time.perf_counter() - t_start
+        if max_wall_time is not None and el > max_wall_time:
+            return (f"wall-time budget exhausted: {el:.3g} s > max_wall_time={max_wall_time:g} s after {it} Newton "
+                    f"iterations (miss {miss:.4g} m)")
+        return None
 
     traj, dr = shoot(v, fine=False)
     miss = float(np.linalg.norm(dr))
@@ -414,6 +526,10 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     message = "converged"
     ok = traj.success
     while ok and (miss > tol or not traj_fine) and it < max_iter:
+        stop = over_budget()
+        if stop:
+            message, ok = stop, False
+            break
         it += 1
         # the step from a coarse arc near the answer goes straight to the fine tolerance
         fine = traj_fine or miss <= COARSE_SWITCH
@@ -428,6 +544,8 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             dv *= vs / np.linalg.norm(dv)
         alpha, accepted = 1.0, False
         for _ in range(10):
+            if over_budget():
+                break
             tr_try, dr_try = shoot(v + alpha * dv, fine=fine, far=miss > FAR_SWITCH)
             m_try = float(np.linalg.norm(dr_try))
             if tr_try.success and m_try < (1 - 1e-4 * alpha) * miss:
@@ -446,6 +564,9 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
             history.append(miss)
             ok = traj.success
             continue
+        if not accepted and over_budget():
+            message, ok = over_budget(), False
+            break
         if not accepted:
             message = f"Newton stalled after {it} iterations: no step reduces the miss of {miss:.4g} m"
             ok = False
@@ -453,6 +574,11 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         v, traj, dr, miss, traj_fine = v + alpha * dv, tr_try, dr_try, m_try, fine
         history.append(miss)
         log.debug("hop Newton %d: miss %.3e m (step %.3g)", it, miss, alpha)
+    if ok and traj.success and not traj_fine:  # the loop did not run (max_iter=0): measure the miss finely
+        traj, dr = shoot(v, fine=True)
+        miss, traj_fine = float(np.linalg.norm(dr)), True
+        history.append(miss)
+    miss_rtol = arc_rtol.get(id(traj), rtol)
     if not traj.success:
         ok, message = False, f"integrator failed: {traj.message}"
     elif ok and miss > tol:
@@ -465,7 +591,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         v, tr_p, miss_p, n_polish, pol_hist = _polish(body, polish_with, r0, rf, tof, v, traj, rtol_polish,
                                                       polish_tol, max_polish, polish_nodes, disturbance, method)
         history.extend(pol_hist)
-        traj, miss = tr_p, miss_p
+        traj, miss, miss_rtol = tr_p, miss_p, rtol_polish
         fidelity = f"{model.name}+{pol_model.name}"
         n_eval0 -= getattr(pol_model, "evaluations", 0) - pe0
         if miss_p > polish_tol:
@@ -488,7 +614,10 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         escape_speed=v_esc, escapes=bool(sp0 >= v_esc), clearance=clr,
         wall_time=time.perf_counter() - t_start, fidelity=fidelity,
         gravity_evaluations=int(getattr(model, "evaluations", 0) - n_eval0),
-        polish_iterations=n_polish, history=history, v0_guess=v_guess, _traj=traj, _body=body_out)
+        polish_iterations=n_polish, history=history, v0_guess=v_guess, rtol=float(miss_rtol), _traj=traj,
+        _body=body_out)
+    if notes:
+        res.message += "; " + "; ".join(notes)
     if res.success and res.escapes:
         res.message += f"; launch speed {sp0:.4g} m/s is above the escape speed {v_esc:.4g} m/s"
     if res.success and clearance and not clr > 0:

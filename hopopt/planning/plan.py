@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_points, positive
+from .. import _validate as V
+from .._validate import positive
 from ..hop import MAX_CONE_ANGLE, solve_hop
 from .evolution import evolve
 from .rrt import HopOracle, surface_rrt
@@ -275,33 +276,71 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
         A refinement method whose module is not available.
     """
     t_all = time.perf_counter()
-    if method not in METHODS:
-        raise ValueError(f"method={method!r}: use one of {METHODS}")
+    # ---------------------------------------------------------------- argument checks (one per argument)
+    V.body(body, "body")
+    method = V.choice(method, "method", METHODS)
     max_hop = positive(max_hop, "max_hop", "m")
-    if weight not in ("delta_v", "chord"):
-        raise ValueError(f"weight={weight!r}: use 'delta_v' or 'chord'")
+    weight = V.choice(weight, "weight", ("delta_v", "chord"))
     if delta_range is not None:
-        a, b = (float(x) for x in delta_range)
-        if not (0 < a <= b <= max_hop):
+        if isinstance(delta_range, (str, bytes)) or np.ndim(delta_range) != 1 or len(delta_range) != 2:
+            raise ValueError(f"delta_range={delta_range!r}: pass a pair (a, b) [m] with 0 < a <= b <= max_hop")
+        a, b = (positive(x, f"delta_range[{i}]", "m") for i, x in enumerate(delta_range))
+        if not (a <= b <= max_hop):
             raise ValueError(f"delta_range={tuple(delta_range)!r}: need 0 < a <= b <= max_hop={max_hop:g} m")
         delta_range = (a, b)
-    for name, v in (("rrt_iterations", rrt_iterations), ("population", population), ("tof_tries", tof_tries)):
-        if int(v) < 1:
-            raise ValueError(f"{name} must be >= 1, got {v!r}")
-    if int(generations) < 0:
-        raise ValueError(f"generations must be >= 0, got {generations!r}")
+    tof_mean = V.optional(positive, tof_mean, "tof_mean", "s")
+    tof_std = V.optional(V.nonnegative, tof_std, "tof_std", "s")
+    rrt_iterations = V.positive_int(rrt_iterations, "rrt_iterations")
+    population = V.integer(population, "population", minimum=1 if method == "rrt" else 2)
+    tof_tries = V.positive_int(tof_tries, "tof_tries")
+    generations = V.nonnegative_int(generations, "generations")
+    inject = V.optional(V.nonnegative_int, inject, "inject")
+    goal_bias = V.probability(goal_bias, "goal_bias")
+    surface_tol = V.nonnegative(surface_tol, "surface_tol", "m")
+    verify_tol = positive(verify_tol, "verify_tol", "m")
+    cone_margin_deg = V.optional(V.in_range, cone_margin_deg, "cone_margin_deg", 0.0, 45.0, "deg", high_open=True)
+    search_rtol = V.optional(V.rtol, search_rtol, "search_rtol")
+    snap, rrt_lazy, rrt_star = V.boolean(snap, "snap"), V.boolean(rrt_lazy, "rrt_lazy"), V.boolean(rrt_star, "rrt_star")
+    progress = V.boolean(progress, "progress")
+    if isinstance(search_body, str):
+        V.choice(search_body, "search_body", ("fast", "exact", "point_mass"))
+    elif search_body is not None:
+        V.body(search_body, "search_body")
+    V.optional(V.body, verify_body, "verify_body")
+    if executor is not None and not callable(getattr(executor, "submit", None)):
+        raise ValueError(f"executor must be a concurrent.futures.Executor (with .submit), got "
+                         f"{type(executor).__name__}")
+    if refine_options is not None and not isinstance(refine_options, dict):
+        raise ValueError(f"refine_options must be a dict of keyword arguments, got {type(refine_options).__name__}")
+    try:
+        if isinstance(waypoints, (str, bytes)):
+            raise TypeError
+        waypoints = list(waypoints)
+    except TypeError:
+        raise ValueError(f"waypoints must be a sequence of (3,) points [m], got {waypoints!r}") from None
+    rng = V.seed(seed, "seed")
     refine_fn = _refiner(method) if method in ("ea+refine", "ea+scp") else None
-    (start,), _ = as_points(start, "start")
-    (goal,), _ = as_points(goal, "goal")
-    wps = [as_points(w, f"waypoints[{i}]")[0][0] for i, w in enumerate(waypoints)]
+    start = V.vector3(start, "start")
+    goal = V.vector3(goal, "goal")
+    wps = [V.vector3(w, f"waypoints[{i}]") for i, w in enumerate(waypoints)]
     pts = [_surface_point(body, start, "start", surface_tol, snap)]
     for i, w in enumerate(wps):
         pts.append(_surface_point(body, w, f"waypoints[{i}]", surface_tol, snap, waypoint=True))
     pts.append(_surface_point(body, goal, "goal", surface_tol, snap))
+    if not wps and np.linalg.norm(pts[1] - pts[0]) <= SNAP_SILENT:
+        # the goal is where the rover stands: a zero-hop plan, not a detour (issue 15, class 10)
+        d = float(np.linalg.norm(pts[1] - pts[0]))
+        timings = {"rrt": 0.0, "ea": 0.0, "refine": 0.0, "verify": 0.0, "total": time.perf_counter() - t_all}
+        empty = {k: np.array([]) for k in ("escape", "launch_cone_deg", "landing_cone_deg", "clearance", "range",
+                                           "verify_miss")}
+        return PlanResult([], np.asarray(pts[:1]), np.array([]), 0.0, empty, True,
+                          f"goal is {d:.3g} m from the start (<= {SNAP_SILENT:g} m, the silent snapping distance): "
+                          "already there, no hop needed", method, timings, np.array([]), np.array([]), 0, 0, [],
+                          0.0, None, timings["total"], np.asarray(pts[:1]))
     for i in range(len(pts) - 1):
-        if np.linalg.norm(pts[i + 1] - pts[i]) < 1e-6:
-            raise ValueError(f"consecutive plan points {i} and {i + 1} coincide ({np.round(pts[i], 3).tolist()})")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        if np.linalg.norm(pts[i + 1] - pts[i]) <= SNAP_SILENT:
+            raise ValueError(f"consecutive plan points {i} and {i + 1} coincide within {SNAP_SILENT:g} m "
+                             f"({np.round(pts[i], 3).tolist()}): drop the repeated waypoint")
 
     search = _resolve_search_body(body, search_body)
     gap = _mesh_gap(search, body)

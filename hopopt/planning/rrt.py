@@ -43,6 +43,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from .. import _validate as V
 from ..geometry import local_normals
 from ..hop import arc_clearance, solve_hop
 
@@ -223,12 +224,17 @@ class HopOracle:
 
     def __init__(self, body, *, tof_mean=None, tof_std=None, tof_tries: int = TOF_TRIES, cone_max_deg: float = 45.0,
                  clearance_min: float = 0.0, rtol: float = SEARCH_RTOL, tol: float = SEARCH_TOL, executor=None):
-        self.body = body
-        self.tof_mean = None if tof_mean is None else float(tof_mean)
-        self.tof_std = None if tof_std is None else float(tof_std)
-        self.tof_tries = int(tof_tries)
-        self.options = dict(rtol=float(rtol), tol=float(tol), cone_max=math.radians(cone_max_deg),
-                            clearance_min=float(clearance_min))
+        self.body = V.body(body)
+        self.tof_mean = V.optional(V.positive, tof_mean, "tof_mean", "s")
+        self.tof_std = V.optional(V.nonnegative, tof_std, "tof_std", "s")
+        self.tof_tries = V.positive_int(tof_tries, "tof_tries")
+        cone_max_deg = V.in_range(cone_max_deg, "cone_max_deg", 0.0, 90.0, "deg", low_open=True)
+        if executor is not None and not callable(getattr(executor, "submit", None)):
+            raise ValueError(f"executor must be a concurrent.futures.Executor (with .submit), got "
+                             f"{type(executor).__name__}")
+        self.options = dict(rtol=V.rtol(rtol, "rtol"), tol=V.positive(tol, "tol", "m"),
+                            cone_max=math.radians(cone_max_deg),
+                            clearance_min=V.real(clearance_min, "clearance_min", "m"))
         self.executor = executor
         self._cache: dict = {}
         self._gn: dict = {}
@@ -513,15 +519,28 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
         Lazy mode: check the path's edges (False returns the geometric path with
         sampled transfer times, unsolved, for the EA to evaluate).
     """
-    if weight not in ("delta_v", "chord"):
-        raise ValueError(f"weight={weight!r}: use 'delta_v' or 'chord'")
+    if not isinstance(oracle, HopOracle):
+        raise ValueError(f"oracle must be a HopOracle (HopOracle(body)), got {type(oracle).__name__}")
+    weight = V.choice(weight, "weight", ("delta_v", "chord"))
+    delta = V.positive(delta, "delta", "m")
+    iterations = V.positive_int(iterations, "iterations")
+    goal_bias = V.probability(goal_bias, "goal_bias")
+    lazy, star = V.boolean(lazy, "lazy"), V.boolean(star, "star")
+    stop_at_goal, verify = V.boolean(stop_at_goal, "stop_at_goal"), V.boolean(verify, "verify")
+    max_edge_checks = V.optional(V.positive_int, max_edge_checks, "max_edge_checks")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got "
+                         f"{type(rng).__name__}")
+    start = V.vector3(start, "start")
+    goal = V.vector3(goal, "goal")
+    if float(np.linalg.norm(goal - start)) < 1e-6:
+        raise ValueError(f"start and goal coincide ({np.round(start, 6).tolist()}): nothing to plan")
     t0 = time.perf_counter()
     body = oracle.body
-    start = np.asarray(start, float)
-    goal = np.asarray(goal, float)
     nodes = [start]
     parent = [-1]
     nn = _Nearest(start)
+    direct = float(np.linalg.norm(goal - start)) <= delta
     rand = body.sample_surface(int(iterations), seed=int(rng.integers(2**63)))[0]
     bias = rng.random(int(iterations)) < goal_bias
     wts: dict = {}
@@ -529,26 +548,54 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
     tried = 0
     goal_links: dict = {}
     cost = [0.0]
-    min_step = MIN_STEP_FRACTION * delta
+    # a step shorter than this fraction of Delta (or of the body's size when Delta exceeds it) adds little;
+    # Delta alone would reject every step on a body smaller than Delta / MIN_STEP_FRACTION
+    min_step = MIN_STEP_FRACTION * min(delta, float(body.radius))
     lazy_state = {"proven": {}, "bad": set(), "tried": 0, "exhausted": False, "last": None,
                   "budget": int(max_edge_checks) if max_edge_checks is not None else 60}
     k_done = 0
     last_check = 0
     reached = False
+    goal_in_tree = False
+    if direct and lazy:
+        # the goal is within Delta of the start: the direct hop is the first candidate route
+        nodes.append(goal)
+        parent.append(0)
+        nn.add(goal)
+        reached = goal_in_tree = True
+        if stop_at_goal:
+            last_check = len(nodes)
+            out = _lazy_path(oracle, nodes, parent, goal, delta, rng, weight, lazy_state, verify, 0, t0)
+            if out.success or lazy_state["exhausted"]:
+                return out
+    elif direct and stop_at_goal:
+        tried += 1
+        e, _ = oracle.connect(rng, start, goal)
+        if e is not None:
+            nodes_ext = [start, goal]
+            return RRTResult(np.asarray(nodes_ext), np.array([-1, 0]), np.asarray(nodes_ext), [e], True,
+                             "direct hop: the goal is within Delta of the start", 0, tried, weight,
+                             _edge_weight(e, weight), time.perf_counter() - t0, float(delta), [(0, 1)])
     for k in range(int(iterations)):
         k_done = k + 1
         r_rand = goal if bias[k] else rand[k]
         i_near = nn.query(r_rand)
         r_near = nodes[i_near]
-        r_new = steer(body, r_near, r_rand, delta, min_step=min_step)
+        if bias[k] and float(np.linalg.norm(goal - r_near)) <= delta:
+            r_new = goal  # the goal itself, however close (steer's min_step would reject it)
+        else:
+            r_new = steer(body, r_near, r_rand, delta, min_step=min_step)
         if r_new is None:
             continue
         if float(np.linalg.norm(r_new - goal)) < min_step:
             r_new = goal if float(np.linalg.norm(goal - r_near)) <= delta else r_new
+        if goal_in_tree and np.array_equal(r_new, goal):
+            continue
         if lazy:
             nodes.append(r_new)
             parent.append(i_near)
             nn.add(r_new)
+            goal_in_tree |= bool(np.array_equal(r_new, goal))
             near_goal = float(np.linalg.norm(r_new - goal)) <= delta
             reached |= near_goal
             due = near_goal or len(nodes) - last_check >= LAZY_RECHECK or k == iterations - 1
@@ -597,7 +644,7 @@ def surface_rrt(oracle: HopOracle, start, goal, *, delta: float, rng, iterations
                         cost[i] = best_cost + wts[(j, i)]
         if np.array_equal(r_new, goal):
             goal_links[j] = None
-            reached = True
+            reached = goal_in_tree = True
         elif float(np.linalg.norm(r_new - goal)) <= delta:
             tried += 1
             eg, _ = oracle.connect(rng, r_new, goal)
