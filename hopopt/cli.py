@@ -22,6 +22,7 @@ import numpy as np
 import typer
 
 from . import __version__
+from . import _validate as V
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +40,14 @@ _UNIT_S = {None: 1.0, "s": 1.0, "sec": 1.0, "min": 60.0, "m": 60.0, "h": 3600.0,
 
 class CLIError(Exception):
     """A user-facing failure: printed as one line, exit status 1."""
+
+
+def _check(fn, value, name, *args):
+    """Run a :mod:`hopopt._validate` checker on an option value; its ``ValueError`` becomes a :class:`CLIError`."""
+    try:
+        return fn(value, name, *args)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
 
 
 # ------------------------------------------------------------------ parsing
@@ -72,13 +81,19 @@ def load_body(spec: str, *, density: float | None = None, period: str | None = N
     from . import bodies
     from .data import data_dir
 
-    per = None if period is None else (math.inf if str(period).strip().lower() in ("inf", "none", "0")
-                                       else parse_duration(period, "--period"))
+    if period is not None and str(period).strip().lower() in ("inf", "none", "nospin", "no-spin"):
+        per = math.inf
+    elif period is not None:
+        try:
+            per = parse_duration(period, "--period")
+        except CLIError:
+            raise CLIError(f"--period={period!r} must be a rotation period > 0, e.g. --period 12.132h "
+                           "(--period inf for no spin)") from None
+    else:
+        per = None
     kw = {}
     if density is not None:
-        if not density > 0:
-            raise CLIError(f"--density={density!r} must be > 0 [kg/m^3]")
-        kw["density"] = float(density)
+        kw["density"] = _check(V.positive, density, "--density", "kg/m^3")
     if per is not None:
         kw["rotation_period"] = per
     key = spec.strip().lower().replace("_", "-")
@@ -286,8 +301,8 @@ def info(body: str = BodyArg, density: float = DensityOpt, period: str = PeriodO
     """Mass, GM, dimensions, facets and the escape-speed range over the surface of BODY."""
 
     def go():
-        if samples < 1:
-            raise CLIError(f"--samples={samples} must be >= 1")
+        _check(V.positive_int, samples, "--samples")
+        _check(V.seed, seed, "--seed")
         b = load_body(body, density=density, period=period, units=units, gravity=gravity)
         d = body_info(b, samples, seed, progress=not json_out)
         if plot is not None:
@@ -329,6 +344,8 @@ def hop(body: str = BodyArg,
     def go():
         r0, rf = parse_vector(start, "--from"), parse_vector(goal, "--to")
         t = parse_duration(tof)
+        _check(V.nonnegative, surface_tol, "--surface-tol", "m")
+        _check(V.positive, tol, "--tol", "m")
         b = load_body(body, density=density, period=period, units=units, gravity=gravity)
         p0, pf = _snap(b, r0, "--from", surface_tol), _snap(b, rf, "--to", surface_tol)
         if np.linalg.norm(pf - p0) < 1e-6:
@@ -387,8 +404,12 @@ def plan(body: str = BodyArg,
     def go():
         r0, rf = parse_vector(start, "--from"), parse_vector(goal, "--to")
         wps = [parse_vector(v, "--via") for v in (via or [])]
-        if not max_hop > 0:
-            raise CLIError(f"--max-hop={max_hop!r} must be > 0 [m]")
+        _check(V.positive, max_hop, "--max-hop", "m")
+        _check(V.choice, method, "--method", ("rrt", "ea", "ea+refine", "ea+scp"))
+        _check(V.seed, seed, "--seed")
+        _check(V.nonnegative, surface_tol, "--surface-tol", "m")
+        _check(V.nonnegative_int, generations, "--generations")
+        _check(V.integer, population, "--population", 2)
         plan_path, err = _plan_available()
         if plan_path is None:
             raise CLIError(f"the planner (hopopt.planning.plan_path) is not available in this install: {err}")
@@ -430,6 +451,12 @@ def swarm(body: str = BodyArg,
             from .swarm import deploy
         except ImportError as exc:
             raise CLIError(f"the swarm module (hopopt.swarm.deploy) is not available in this install: {exc}") from None
+        _check(V.positive_int, n_rovers, "--rovers")
+        _check(V.nonnegative_int, iterations, "--iterations")
+        _check(V.positive, comm_range, "--comm-range", "m")
+        _check(V.positive, max_hop, "--max-hop", "m")
+        _check(V.nonnegative_int, min_degree, "--min-degree")
+        _check(V.seed, seed, "--seed")
         b = load_body(body, density=density, period=period, units=units)
         r = deploy(b, n_rovers, comm_range=comm_range, max_hop=max_hop, min_degree=min_degree,
                    iterations=iterations, seed=seed, execute_hops=hops, progress=not json_out)
@@ -504,6 +531,7 @@ def demo(out: Path = typer.Option(Path("hopopt-demo"), "--out", help="Folder for
     """Plan hops across the built-in itokawa_like body; write figures (PNG, HTML) and the result (JSON + NPZ)."""
 
     def go():
+        _check(V.seed, seed, "--seed")
         t0 = time.perf_counter()
         from . import bodies
         from .io.results import save_result

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from . import _validate as V
 from ._validate import as_points, positive
 from .gravity.model import GravityModel
 
@@ -207,11 +208,32 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
     -------
     Trajectory
     """
-    (r0,), _ = as_points(r0, "r0")
-    (v0,), _ = as_points(v0, "v0")
+    V.body(body, "body")
+    r0 = V.vector3(r0, "r0")
+    v0 = V.vector3(v0, "v0", "m/s")
     tof = positive(tof, "tof", "s")
-    if engine not in ("auto", "compiled", "scipy"):
-        raise ValueError(f"engine={engine!r}: use 'auto', 'compiled' or 'scipy'")
+    engine = V.choice(engine, "engine", ("auto", "compiled", "scipy"))
+    method = V.choice(method, "method", ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA"))
+    rtol = V.rtol(rtol, "rtol")
+    stm_rtol = V.rtol(stm_rtol, "stm_rtol")
+    stm, stop_at_impact, dense = V.boolean(stm, "stm"), V.boolean(stop_at_impact, "stop_at_impact"), \
+        V.boolean(dense, "dense")
+    impact_spacing = positive(impact_spacing, "impact_spacing", "m")
+    liftoff_height = V.nonnegative(liftoff_height, "liftoff_height", "m")
+    first_step = V.optional(positive, first_step, "first_step", "s")
+    if atol is not None:
+        try:
+            at = np.asarray(atol, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"atol must be a positive number or array, got {atol!r}") from None
+        if at.ndim > 1 or at.size not in (1, 42 if stm else 6) or not (np.isfinite(at).all() and (at > 0).all()):
+            raise ValueError(f"atol must be finite and > 0: a number or one per state ({42 if stm else 6} values), "
+                             f"got {atol!r}")
+    if t_eval is not None:
+        te = np.asarray(t_eval, dtype=float) if not isinstance(t_eval, str) else np.array([np.nan])
+        if te.ndim != 1 or not np.isfinite(te).all() or (te < 0).any() or (te > tof).any() \
+                or (np.diff(te) < 0).any():
+            raise ValueError(f"t_eval must be increasing finite times in [0, tof={tof:g}] [s], got {t_eval!r}")
     model = body.gravity
     n0 = getattr(model, "evaluations", 0)
     y0 = np.concatenate([r0, v0])
