@@ -16,7 +16,7 @@ from hopopt import _validate as V
 from hopopt import bodies
 from hopopt.body import Body
 from hopopt.cli import app
-from hopopt.hop import HopError, MAX_SPIN_BREAKUP, MAX_TOF_PERIODS, solve_hop, trusted_rtol
+from hopopt.hop import MAX_SPIN_BREAKUP, MAX_TOF_PERIODS, HopError, solve_hop, trusted_rtol
 from hopopt.planning.plan import plan_path
 
 
