@@ -451,12 +451,7 @@ def swarm(body: str = BodyArg,
             from .swarm import deploy
         except ImportError as exc:
             raise CLIError(f"the swarm module (hopopt.swarm.deploy) is not available in this install: {exc}") from None
-        _check(V.positive_int, n_rovers, "--rovers")
-        _check(V.nonnegative_int, iterations, "--iterations")
-        _check(V.positive, comm_range, "--comm-range", "m")
-        _check(V.positive, max_hop, "--max-hop", "m")
-        _check(V.nonnegative_int, min_degree, "--min-degree")
-        _check(V.seed, seed, "--seed")
+        _check(V.seed, seed, "--seed")  # the other options are checked by deploy (named as its arguments)
         b = load_body(body, density=density, period=period, units=units)
         r = deploy(b, n_rovers, comm_range=comm_range, max_hop=max_hop, min_degree=min_degree,
                    iterations=iterations, seed=seed, execute_hops=hops, progress=not json_out)

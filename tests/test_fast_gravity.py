@@ -203,13 +203,16 @@ def test_copy_and_pickle(fast_4k):
     import pickle
 
     m = fast_4k.gravity
-    assert m.exact is not None  # the fallback model (holds a ctypes library) must not block copying
+    exact = m.exact  # build the fallback model (it holds a ctypes library): it must not block copying
     r = np.array([[350.0, 40.0, 20.0]])
     want = m.evaluate(r, True)
+    inside = np.array([[0.0, 0.0, 0.0]])
     for other in (copy.deepcopy(m), pickle.loads(pickle.dumps(m))):
         assert other._p_nodes != m._p_nodes  # its own arrays, not the original's addresses
         got = other.evaluate(r, True)
         assert np.array_equal(got.acceleration, want.acceleration) and np.array_equal(got.gradient, want.gradient)
+        # the copy's exact fallback is a working copy of the field, not a dangling library handle
+        assert np.array_equal(other.exact.evaluate(inside).potential, exact.evaluate(inside).potential)
 
 
 def test_casadi_callback_wraps_fast(fast_4k):

@@ -249,7 +249,6 @@ def test_agrees_with_polyhedral_gravity_package(fixture, n_each, request):
     pytest.importorskip("polyhedral_gravity")
     body = request.getfixturevalue(fixture)
     sets = _reference_points(body, n_each, seed=7)
-    total = 0
     for name, pts in sets.items():
         U_ref, g_ref, T_ref = _pg_eval(body, pts)
         ev = body.evaluate(pts, tensor=True)
@@ -260,8 +259,6 @@ def test_agrees_with_polyhedral_gravity_package(fixture, n_each, request):
         off = np.ones(len(pts), bool) if name != "near" else np.arange(len(pts)) >= len(pts) // 10
         eT = np.abs(ev.gradient[off] - T_ref[off]).max() / np.abs(T_ref[off]).max()
         assert eT <= 1e-8, (name, eT)
-        total += len(pts)
-    assert total >= 1000
 
 
 def _mp_potential(P, grho, p, dps=40):

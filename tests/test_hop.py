@@ -57,9 +57,14 @@ def test_fig2_hop_diagnostics_are_consistent(fig2_hops, itokawa_full):
         assert abs(ang - h.launch_angle) < np.deg2rad(10)
         np.testing.assert_allclose(h.states[0, :3], FIG2_R0, atol=1e-9)
         np.testing.assert_allclose(h.state_at(h.tof)[:3], FIG2_RF, atol=2e-3)
-    # the 0.5 h hop needs more than the escape speed and is flagged, not hidden
+    # the 0.5 h hop needs more than the escape speed (0.1650 > 0.1642 m/s, sqrt(2 U) computed above) and is
+    # flagged, not hidden; the 1.5 h hop stays bound
     fast = fig2_hops[0]
-    assert fast.escapes == (fast.delta_v >= fast.escape_speed)
+    assert fast.delta_v > v_esc and fast.escapes
+    assert any(v.startswith("launch speed") for v in fast.violations) and not fast.admissible
+    assert "above the escape speed" in fast.message
+    slow = fig2_hops[-1]
+    assert slow.delta_v < v_esc and not slow.escapes and "escape" not in slow.message
 
 
 def test_through_body_has_negative_clearance(itokawa_4k):

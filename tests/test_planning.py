@@ -57,15 +57,22 @@ def _check_plan(plan, max_hop, verify_tol=0.5):
 # ---------------------------------------------------------------------- building blocks
 def test_steer_respects_range_and_surface(ball):
     a = ball.closest_point([100.0, 0, 0])[0]
-    rng = np.random.default_rng(0)
-    for p in ball.sample_surface(30, seed=1)[0]:
+    n_near, far_steps = 0, []
+    for p in ball.sample_surface(200, seed=1)[0]:
         q = steer(ball, a, p, 30.0)
-        if q is None:
-            continue
+        assert q is not None  # no min_step: every distinct target gives a step
         assert np.linalg.norm(q - a) <= 30.0 + 1e-9
         assert abs(ball.signed_height(q)) < 1e-6
+        if np.linalg.norm(p - a) <= 30.0:  # a surface target within range is reached exactly
+            np.testing.assert_allclose(q, p, atol=1e-6)
+            n_near += 1
+        else:  # a far one: a step toward it, about Delta long unless the target is nearly antipodal
+            assert np.linalg.norm(q - p) < np.linalg.norm(a - p)
+            far_steps.append(np.linalg.norm(q - a))
+    assert n_near >= 1 and len(far_steps) >= 100
+    assert np.median(far_steps) >= 0.8 * 30.0  # measured 0.85: the projection onto the ball shortens it
     assert steer(ball, a, a + 1e-12, 30.0) is None
-    assert rng is not None
+    assert steer(ball, a, ball.closest_point([100.0, 5.0, 0])[0], 30.0, min_step=6.0) is None
 
 
 def test_tof_default_scales_with_gravity_and_draws_positive(ball, ends):

@@ -156,8 +156,9 @@ def runner():
     (["hop", "sphere", "--from", "100,0,0", "--to", "0,100,0", "--tof", "1h", "--tol", "nan"], "--tol"),
     (["plan", "sphere", "--from", "100,0,0", "--to", "0,100,0", "--seed", "-1"], "--seed"),
     (["plan", "sphere", "--from", "100,0,0", "--to", "0,100,0", "--population", "-3"], "--population"),
-    (["swarm", "sphere", "-n", "0"], "--rovers"),
-    (["swarm", "sphere", "--comm-range", "nan"], "--comm-range"),
+    (["swarm", "sphere", "-n", "0"], "n_rovers"),
+    (["swarm", "sphere", "--comm-range", "nan"], "comm_range"),
+    (["swarm", "sphere", "--seed", "-2"], "--seed"),
 ])
 def test_class4_cli_rejects_bad_options(runner, args, name):
     """Before: --period 0 meant no spin (the library rejects 0) and --surface-tol nan exited 0."""
