@@ -91,6 +91,7 @@ def load_body(spec: str, *, density: float | None = None, period: str | None = N
                            "(--period inf for no spin)") from None
     else:
         per = None
+    _check(V.choice, units, "--units", ("m", "km"))
     kw = {}
     if density is not None:
         kw["density"] = _check(V.positive, density, "--density", "kg/m^3")

@@ -36,7 +36,15 @@ class GravityModel:
     name = "abstract"
 
     def evaluate(self, points: np.ndarray, tensor: bool = False) -> GravityEval:
-        """Evaluate at ``points`` (n, 3) float [m]; ``tensor`` adds the gradient."""
+        """Evaluate at ``points`` (n, 3) float [m]; ``tensor`` adds the gradient.
+
+        Anything but a (n, 3) float64 array is checked first (``ValueError`` naming ``points``).
+        """
+        if not (type(points) is np.ndarray and points.dtype == np.float64 and points.ndim == 2
+                and points.shape[1] == 3):
+            from .._validate import as_points
+
+            points, _ = as_points(points, "points")
         return self._evaluate(points, tensor)
 
     def _evaluate(self, points: np.ndarray, tensor: bool) -> GravityEval:  # pragma: no cover

@@ -24,6 +24,8 @@ class PointMassGravity(GravityModel):
         self.evaluations = 0
 
     def _evaluate(self, points: np.ndarray, tensor: bool) -> GravityEval:
+        if not np.isfinite(points).all():
+            raise ValueError("points hold non-finite values; pass finite coordinates in metres")
         self.evaluations += len(points)
         d = points - self.center
         r2 = np.einsum("ij,ij->i", d, d)
