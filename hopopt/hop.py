@@ -447,7 +447,7 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     notes = []
     # a loose rtol would measure the miss on an arc whose own error exceeds tol: cap it (issue 15, class 3)
     for nm, val, t_ in (("rtol", rtol, tol), ("polish_rtol", polish_rtol, polish_tol)):
-        if val is not None and val > trusted_rtol(t_):
+        if val is not None and val > trusted_rtol(t_) * (1 + 1e-9):
             notes.append(f"{nm}={val:g} capped to {trusted_rtol(t_):.3g} (the loosest that measures a miss of "
                          f"{t_:g} m)")
             log.info("solve_hop: %s", notes[-1])
