@@ -42,6 +42,8 @@ class GravityModel:
         """
         if not (type(points) is np.ndarray and points.dtype == np.float64 and points.ndim == 2
                 and points.shape[1] == 3):
+            if isinstance(points, np.ndarray) and points.ndim == 2 and points.shape[1] != 3:
+                raise ValueError(f"points must have shape (n, 3) [m], got shape {points.shape}")
             from .._validate import as_points
 
             points, _ = as_points(points, "points")
