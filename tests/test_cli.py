@@ -138,9 +138,9 @@ def test_hop_text_plot_and_save(tmp_path):
     assert h.success and h.tof == 1800.0
     assert (tmp_path / "hop.png").exists()
     doc = json.loads((tmp_path / "hop.json").read_text())
-    # arrays beyond INLINE_MAX values go to the .npz beside the JSON
-    assert (doc["npz"] is not None) == (h.states.size > 64)
-    assert doc["npz"] is None or (tmp_path / doc["npz"]).exists()
+    # one self-contained file (arrays beyond INLINE_MAX values stored as compressed bytes in it)
+    assert doc["version"] == 2 and (doc["result"]["fields"]["states"]["__ndarray__"] == "b64") == (h.states.size > 64)
+    assert not (tmp_path / "hop.npz").exists()
     assert h.states.shape == (len(h.t), 6) and np.isfinite(h.states).all()
 
 
@@ -215,7 +215,7 @@ def test_swarm_bad_input():
 
 
 # ------------------------------------------------------------------ demo
-DEMO_FILES = ("body_escape_speed.png", "plan.png", "plan.json", "plan.npz", "summary.json")
+DEMO_FILES = ("body_escape_speed.png", "plan.png", "plan.json", "summary.json")  # plan.json is self-contained
 
 
 def test_demo_fast_writes_its_files(tmp_path):

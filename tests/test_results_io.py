@@ -1,15 +1,21 @@
-"""Result files: exact round trips of HopResult, PlanResult, SwarmResult (JSON + NPZ), and failures."""
+"""Result files: exact round trips of HopResult, PlanResult, SwarmResult (one JSON file), crash safety
+(atomic replacement, concurrent writers, a writer killed mid-save) and malformed files."""
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import json
+import os
+import threading
+import zlib
 
 import numpy as np
 import pytest
 
 from hopopt import bodies, solve_hop
 from hopopt.hop import HopResult
+from hopopt.io import results as results_mod
 from hopopt.io.results import INLINE_MAX, ResultFileError, load_result, save_result
 from hopopt.planning import PlanResult
 from hopopt.swarm import SwarmHop, SwarmResult
@@ -63,16 +69,18 @@ def test_hop_round_trip_is_exact(hops, tmp_path):
     h = hops[0]
     assert h.success and len(h.t) > 5
     files = save_result(h, tmp_path / "hop")
-    assert [f.name for f in files] == ["hop.json", "hop.npz"]
+    assert files == [tmp_path / "hop.json"] and sorted(os.listdir(tmp_path)) == ["hop.json"]  # one file, no temp
     back = load_result(tmp_path / "hop.json")
     assert isinstance(back, HopResult)
     assert_same(h, back)
     assert back.delta_v == h.delta_v and back.admissible == h.admissible
-    # small vectors are readable in the JSON; the trajectory is in the NPZ
+    # small vectors are readable in the JSON; the trajectory is stored as compressed bytes in the same file
     doc = json.loads((tmp_path / "hop.json").read_text())
     fields = doc["result"]["fields"]
     assert fields["r0"]["__ndarray__"] == "inline" and fields["r0"]["data"] == h.r0.tolist()
-    assert fields["states"]["__ndarray__"] == "npz" and fields["states"]["shape"] == list(h.states.shape)
+    st = fields["states"]
+    assert st["__ndarray__"] == "b64" and st["shape"] == list(h.states.shape)
+    assert zlib.decompress(base64.b64decode(st["data"])) == h.states.astype("<f8").tobytes()
     assert doc["type"] == "hopopt.hop:HopResult"
 
 
@@ -155,10 +163,6 @@ def test_failures_are_explicit(hops, tmp_path):
     (tmp_path / "other.json").write_text('{"hello": 1}')
     with pytest.raises(ResultFileError, match="not a hopopt result"):
         load_result(tmp_path / "other.json")
-    save_result(hops[0], tmp_path / "h.json")
-    (tmp_path / "h.npz").unlink()
-    with pytest.raises(ResultFileError, match="missing"):
-        load_result(tmp_path / "h.json")
     doc = {"format": "hopopt-result", "version": 1, "npz": None,
            "result": {"__dataclass__": "os:PathLike", "fields": {}}}
     (tmp_path / "evil.json").write_text(json.dumps(doc))
@@ -198,3 +202,174 @@ def test_track_result_round_trip(tmp_path):
     assert back.options == {} and back.max_error == tr.max_error
     with pytest.raises(TypeError, match="TrackResult.options"):
         save_result(tr, tmp_path / "track_all.json", internals=True)
+
+
+# ------------------------------------------------------------------ crash safety and malformed files
+def _variant(h, k: int):
+    """A hop whose scalars and arrays all identify ``k`` (so a mix of two saves is detectable)."""
+    return dataclasses.replace(h, message=f"save {k}", miss=float(k), states=h.states + k, t=h.t + k)
+
+
+def _which(back, h) -> int:
+    """Index k of the variant ``back`` is exactly; fails on a mix of two variants."""
+    k = int(back.message.split()[1])
+    assert back.miss == float(k), f"message of save {k} but miss {back.miss}"
+    assert np.array_equal(back.states, h.states + k), f"scalars of save {k} with the arrays of another save"
+    assert np.array_equal(back.t, h.t + k)
+    return k
+
+
+def test_concurrent_saves_to_one_path_all_succeed_and_loads_see_one_result(hops, tmp_path):
+    h = hops[0]
+    assert h.states.size > INLINE_MAX  # the arrays go to the binary part
+    path = tmp_path / "shared.json"
+    save_result(_variant(h, 0), path)
+    variants = {k: _variant(h, k) for k in range(1, 121)}
+    errors, seen = [], []
+    stop = threading.Event()
+
+    def writer(w):
+        for i in range(30):
+            try:
+                save_result(variants[1 + w * 30 + i], path)
+            except Exception as exc:  # noqa: BLE001 - every failure is a test failure
+                errors.append(exc)
+
+    def reader():
+        while not stop.is_set():
+            try:
+                seen.append(_which(load_result(path), h))
+            except Exception as exc:  # noqa: BLE001
+                errors.append(exc)
+
+    readers = [threading.Thread(target=reader) for _ in range(2)]
+    writers = [threading.Thread(target=writer, args=(w,)) for w in range(4)]
+    for t in readers + writers:
+        t.start()
+    for t in writers:
+        t.join()
+    stop.set()
+    for t in readers:
+        t.join()
+    assert errors == [], f"{len(errors)} failures, first: {errors[0]!r}"
+    assert len(seen) > 0
+    final = _which(load_result(path), h)
+    assert 1 <= final <= 120 and final in {30, 60, 90, 120}  # the last save of one of the writers
+    assert sorted(os.listdir(tmp_path)) == ["shared.json"]  # no temporary files left behind
+
+
+@pytest.mark.parametrize("kill_at", [1, 2])
+def test_writer_killed_mid_save_leaves_the_old_or_the_new_result(hops, tmp_path, monkeypatch, kill_at):
+    h = hops[0]
+    path = tmp_path / "hop.json"
+    save_result(_variant(h, 1), path)
+    real_replace = os.replace
+    calls = []
+
+    def replace_then_die(src, dst):
+        calls.append(dst)
+        if len(calls) == kill_at:
+            raise KeyboardInterrupt("simulated kill")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace_then_die)
+    try:
+        save_result(_variant(h, 2), path)
+    except KeyboardInterrupt:
+        pass
+    monkeypatch.setattr(os, "replace", real_replace)
+    k = _which(load_result(path), h)  # never the scalars of one save with the arrays of the other
+    killed = len(calls) >= kill_at
+    assert k == (1 if killed else 2)  # a killed save changes nothing; a completed one is complete
+    assert sorted(os.listdir(tmp_path)) == ["hop.json"]  # the interrupted temporary file was removed
+
+
+def _rewrite(path, edit, *, fix_checksum: bool):
+    doc = json.loads(path.read_text())
+    edit(doc)
+    if fix_checksum:
+        doc["sha256"] = results_mod._digest(doc["result"])
+    path.write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize("case", ["garbage", "empty", "truncated", "edited_value", "fields_not_object",
+                                  "bad_shape", "bad_array_bytes", "short_array_bytes", "unknown_storage",
+                                  "bad_dtype", "missing_field", "newer_version", "bad_float"])
+def test_malformed_files_raise_result_file_error(hops, tmp_path, case):
+    path = tmp_path / "h.json"
+    save_result(hops[0], path)
+    fields = lambda d: d["result"]["fields"]  # noqa: E731
+    if case == "garbage":
+        path.write_bytes(b"\xff\xfe\x00\x89PNG garbage \x00\x01")
+        match = "not UTF-8"
+    elif case == "empty":
+        path.write_bytes(b"")
+        match = "not valid JSON"
+    elif case == "truncated":
+        path.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+        match = "truncated"
+    elif case == "edited_value":  # a hand edit of a scalar: caught by the checksum
+        _rewrite(path, lambda d: fields(d).update(delta_v=0.5), fix_checksum=False)
+        match = "checksum"
+    elif case == "newer_version":
+        _rewrite(path, lambda d: d.update(version=99), fix_checksum=True)
+        match = "version 99"
+    else:  # structural damage with a consistent checksum: the decoder itself must refuse it
+        def edit(d):
+            f = fields(d)
+            if case == "fields_not_object":
+                d["result"]["fields"] = 5
+            elif case == "bad_shape":
+                f["r0"]["shape"] = [2, 2]
+            elif case == "bad_array_bytes":
+                f["states"]["data"] = "!!" + f["states"]["data"][2:]
+            elif case == "short_array_bytes":
+                f["states"]["shape"][0] += 1
+            elif case == "unknown_storage":
+                f["states"]["__ndarray__"] = "npz"
+            elif case == "bad_dtype":
+                f["r0"]["dtype"] = "not-a-dtype"
+            elif case == "missing_field":
+                del f["r0"]
+            elif case == "bad_float":
+                f["miss"] = {"__float__": "banana"}
+        _rewrite(path, edit, fix_checksum=True)
+        match = {"fields_not_object": "'fields'", "bad_shape": "result.r0", "bad_array_bytes": "result.states",
+                 "short_array_bytes": "result.states", "unknown_storage": "result.states",
+                 "bad_dtype": "result.r0", "missing_field": "cannot rebuild HopResult",
+                 "bad_float": "result.miss"}[case]
+    with pytest.raises(ResultFileError, match=match) as info:
+        load_result(path)
+    assert str(path) in str(info.value)  # the message names the file
+
+
+def _write_v1(result, path):
+    """A format-1 file pair (JSON beside an NPZ) as earlier hopopt versions wrote it."""
+    arrays = {}
+
+    class V1(results_mod._Encoder):
+        def array(self, a):
+            if a.dtype.kind == "f" and a.size > INLINE_MAX:
+                key = f"a{len(arrays)}"
+                arrays[key] = a
+                return {"__ndarray__": "npz", "key": key, "dtype": a.dtype.str, "shape": list(a.shape)}
+            return super().array(a)
+
+    data = V1(False).dataclass(result)
+    doc = {"format": "hopopt-result", "version": 1, "type": data["__dataclass__"], "npz": "old.npz", "result": data}
+    path.write_text(json.dumps(doc))
+    np.savez_compressed(path.with_name("old.npz"), **arrays)
+    return arrays
+
+
+def test_format_1_files_still_load_and_their_npz_is_checked(hops, tmp_path):
+    h = hops[0]
+    arrays = _write_v1(h, tmp_path / "old.json")
+    assert arrays  # the trajectory really went to the NPZ
+    assert_same(h, load_result(tmp_path / "old.json"))
+    (tmp_path / "old.npz").write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(ResultFileError, match="not a readable NPZ"):
+        load_result(tmp_path / "old.json")
+    (tmp_path / "old.npz").unlink()
+    with pytest.raises(ResultFileError, match="missing"):
+        load_result(tmp_path / "old.json")
