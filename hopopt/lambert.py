@@ -41,6 +41,10 @@ _NORMAL_PARALLEL_SIN = 1e-8
 
 _PI = math.pi
 _LN2 = math.log(2.0)
+#: non-dimensional flight time above which the zero-revolution guess uses the x -> -1 asymptote
+_LONG_T = 100.0
+#: relative residual |T(x) - T| / T accepted after the iterations stopped
+_T_RESIDUAL = 1e-9
 
 
 class LambertError(ValueError):
@@ -66,7 +70,8 @@ def _vec3(a, name: str, unit: str) -> tuple[float, float, float]:
     if arr.dtype.kind not in "fiu":
         raise LambertError(f"{name} must be a (3,) vector of real numbers [{unit}], got {a!r}")
     if arr.shape != (3,):
-        raise LambertError(f"{name} must have shape (3,) [{unit}], got shape {arr.shape}")
+        raise LambertError(f"{name} must have shape (3,) [{unit}], got shape {arr.shape}: pass one vector "
+                           "(x, y, z); for several, call once per row")
     x, y, z = arr.astype(np.float64).tolist()
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise LambertError(f"{name} must be finite [{unit}], got {[x, y, z]}; pass finite coordinates")
@@ -138,8 +143,17 @@ def _tof(x: float, lam: float, n: int) -> float:
     if e < 0.0:
         d = n * _PI + math.acos(max(-1.0, min(1.0, g)))
     else:
-        d = math.log(y * (z - lam * x) + g)
+        d = math.log(_hyp_log_arg(x, z, y, e, lam))
     return (x - lam * z - d / y) / e
+
+
+def _hyp_log_arg(x: float, z: float, y: float, e: float, lam: float) -> float:
+    """``y (z - lam x) + (x z - lam e)`` of Lancaster's hyperbolic branch (x > 1, z = sqrt(1 + lam^2 e),
+    y = sqrt(e), e = x^2 - 1), free of cancellation: for lam > 0 both differences cancel as x grows
+    (short flight times), and are computed as (1 - lam^2) / (z + lam x) and (x^2 + lam^2 e) / (x z + lam e)."""
+    if lam > 0.0:
+        return y * (1.0 - lam * lam) / (z + lam * x) + (x * x + lam * lam * e) / (x * z + lam * e)
+    return y * (z - lam * x) + x * z - lam * e
 
 
 def _derivs(x: float, t: float, lam: float) -> tuple[float, float, float]:
@@ -159,13 +173,15 @@ def _derivs(x: float, t: float, lam: float) -> tuple[float, float, float]:
     return d1, d2, d3
 
 
-def _householder(x: float, t_target: float, lam: float, n: int, maxiter: int, rtol: float) -> tuple[float, int]:
-    """Solve T(x) = t_target by Householder (4th-order) steps; returns (x, iterations)."""
+def _householder(x: float, t_target: float, lam: float, n: int, maxiter: int, rtol: float) -> tuple[float, int, bool]:
+    """Solve T(x) = t_target by Householder (4th-order) steps; returns (x, iterations, whether a step was
+    held back at a domain bound, after which a small step no longer proves convergence)."""
     sqrt = math.sqrt
     l2 = lam * lam
     l3 = l2 * lam
     c2 = 2.0 * (1.0 - l2) * l3
     c3 = 6.0 * (1.0 - l2) * l2 * l3
+    clamped = False
     for it in range(1, maxiter + 1):
         # T(x) (inlined _tof for the common Lancaster branch)
         dist = x - 1.0 if x > 1.0 else 1.0 - x
@@ -185,7 +201,7 @@ def _householder(x: float, t_target: float, lam: float, n: int, maxiter: int, rt
                 ye = sqrt(umx2)
             else:
                 ye = sqrt(e)
-                d = math.log(ye * (y - lam * x) + x * y - lam * e)
+                d = math.log(_hyp_log_arg(x, y, ye, e, lam))
             t = (x - lam * y - d / ye) / e
         # derivatives (Izzo 2015, eq. 22)
         y3 = y * y * y
@@ -200,11 +216,17 @@ def _householder(x: float, t_target: float, lam: float, n: int, maxiter: int, rt
         x_new = x - delta * (d1s - delta * d2 * 0.5) / den
         if not math.isfinite(x_new):
             break
+        # stay in the domain: x > -1 (T -> inf at x = -1), and x < 1 with revolutions (T -> inf at x = 1):
+        # a step past a bound (a long flight time's first steps overshoot) goes half-way to it instead
+        if x_new <= -1.0:
+            x_new, clamped = 0.5 * (x - 1.0), True
+        elif n and x_new >= 1.0:
+            x_new, clamped = 0.5 * (x + 1.0), True
         step = x_new - x
         if step < 0.0:
             step = -step
         if step <= rtol * (x if x > 1.0 else (-x if x < -1.0 else 1.0)):
-            return x_new, it
+            return x_new, it, clamped
         x = x_new
     raise LambertError(f"Lambert iterations did not converge in maxiter={maxiter} (last x={x!r}, T={t_target!r}, "
                        f"lambda={lam!r}, revs={n}); raise maxiter or loosen rtol")
@@ -328,7 +350,11 @@ def _solve(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
 
     if revs == 0:
         t1 = 2.0 / 3.0 * (1.0 - l2 * lam)
-        if t_target >= t00:
+        if t_target >= _LONG_T:
+            # long flight: x -> -1 where T ~ pi / (1 - x^2)^1.5 (Lagrange's equation with alpha -> 2 pi);
+            # Izzo's guess -(T - T00) / (T - T00 + 4) lies far closer to the pole than the root there
+            x0 = -math.sqrt(1.0 - (_PI / t_target) ** (2.0 / 3.0))
+        elif t_target >= t00:
             x0 = -(t_target - t00) / (t_target - t00 + 4.0)
         elif t_target <= t1:
             x0 = t1 * (t1 - t_target) / (0.4 * (1.0 - l2 * l2 * lam) * t_target) + 1.0
@@ -351,7 +377,22 @@ def _solve(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
         x_right = (q - 1.0) / (q + 1.0)
         x0 = max(x_left, x_right) if low_path else min(x_left, x_right)
 
-    x, nit = _householder(x0, t_target, lam, revs, maxiter, rtol)
+    try:
+        x, nit, clamped = _householder(x0, t_target, lam, revs, maxiter, rtol)
+    except LambertError as exc:
+        if 1e-200 < t_target < 1e12:
+            raise
+        natural = sqrt(s * s * s / mu)
+        raise LambertError(f"{exc}. tof={tof!r} s is extreme for this geometry (non-dimensional T={t_target:.4g}): "
+                           f"use a tof closer to the natural time sqrt(s^3 / mu) = {natural:.4g} s") from None
+    # a held-back step or an extreme T: check the root (plain Householder convergence needs no check)
+    resid = abs(_tof(x, lam, revs) - t_target) if clamped or not 1e-6 < t_target < 1e6 else 0.0
+    if not resid <= _T_RESIDUAL * t_target:
+        raise LambertError(
+            f"Lambert iterations stopped at x={x!r} with the flight time off by {resid / t_target:.2e} (relative): "
+            f"tof={tof!r} s is too extreme for this geometry (non-dimensional T={t_target:.4g}, {revs} revs) to be "
+            "solved in double precision; use a tof closer to the natural time sqrt(s^3 / mu) = "
+            f"{sqrt(s * s * s / mu):.4g} s")
     y = sqrt(1.0 - l2 * (1.0 - x * x))
 
     gamma = sqrt(0.5 * mu * s)
@@ -371,6 +412,22 @@ def _solve(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
         raise LambertError(f"non-finite Lambert solution (x={x!r}, lambda={lam!r}) for r1={list(r1)}, r2={list(r2)}, "
                            f"tof={tof!r}, mu={mu!r}; check the inputs")
     return v1, v2, nit
+
+
+def _solve_checked(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
+    """:func:`_solve`, with any floating-point failure of an extreme input turned into a LambertError."""
+    try:
+        return _solve(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode)
+    except LambertError:
+        raise
+    except (ValueError, ZeroDivisionError, OverflowError) as exc:
+        c = math.dist(r1, r2)
+        s = 0.5 * (math.hypot(*r1) + math.hypot(*r2) + c)
+        natural = math.sqrt(s * s * s / mu) if s < 1e100 else math.inf
+        raise LambertError(
+            f"tof={tof!r} s cannot be solved in double precision for this geometry ({type(exc).__name__}: {exc}); "
+            f"use a tof within ~1e-20 to 1e12 times the natural time sqrt(s^3 / mu) = {natural:.4g} s "
+            f"(s = {s:.4g} m semi-perimeter, mu = {mu!r} m^3/s^2)") from None
 
 
 def _check_common(tof, mu, revs, maxiter, rtol):
@@ -455,7 +512,7 @@ def lambert(r1, r2, tof, mu, *, prograde=True, revs=0, low_path=True, maxiter=35
     r2t = _vec3(r2, "r2", "m")
     tof, mu, revs, maxiter, rtol = _check_common(tof, mu, revs, maxiter, rtol)
     nref = _ZHAT if normal is None else _normal(normal)
-    v1, v2, _ = _solve(r1t, r2t, tof, mu, revs, bool(low_path), maxiter, rtol, nref, 1 if prograde else -1)
+    v1, v2, _ = _solve_checked(r1t, r2t, tof, mu, revs, bool(low_path), maxiter, rtol, nref, 1 if prograde else -1)
     return np.array(v1), np.array(v2)
 
 
@@ -530,7 +587,7 @@ def hop_guess(gm, omega, r0, rf, tof, *, center=(0.0, 0.0, 0.0), way="short", no
     th = w * tof
     cs, sn = math.cos(th), math.sin(th)
     q_in = (cs * qx - sn * qy, sn * qx + cs * qy, qz)
-    v0_in, vf_in, _ = _solve((px, py, pz), q_in, tof, gm, 0, True, 35, 1e-12, nref, mode)
+    v0_in, vf_in, _ = _solve_checked((px, py, pz), q_in, tof, gm, 0, True, 35, 1e-12, nref, mode)
     v0 = np.array((v0_in[0] + w * py, v0_in[1] - w * px, v0_in[2]))
     fx, fy, fz = vf_in
     vf = np.array((cs * fx + sn * fy + w * qy, -sn * fx + cs * fy - w * qx, fz))

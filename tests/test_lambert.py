@@ -509,3 +509,82 @@ def test_library_does_not_import_reference_packages():
     code = ("import sys, hopopt.lambert as m; m.lambert([200.,0,0],[0,150.,0],3600.,2.34); "
             "bad=[k for k in ('lamberthub','numba','pykep') if k in sys.modules]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# extreme but legal flight times (issue 15 class 9: "math domain error" for tof <= 1e-6 s or >= 3e7 s)
+
+MU_SMALL = 0.5  # m^3/s^2, a 100 m body
+EXTREME_GEOMETRIES = [(0.0, 100.0, 0.0), (-80.0, 5.0, 0.0), (99.0, 1.0, 0.0)]  # 90 deg, ~176 deg, ~0.6 deg
+
+
+def kepler_time(r1, v1, r2, v2, mu):
+    """Flight time r1 -> r2 on the ellipse of (r1, v1), from Kepler's equation (zero revolutions)."""
+    n1, n2 = np.linalg.norm(r1), np.linalg.norm(r2)
+    a = 1.0 / (2.0 / n1 - v1 @ v1 / mu)
+    assert a > 0
+    n = math.sqrt(mu / a**3)
+
+    def mean_anomaly(r, v, rn):
+        ecos, esin = 1.0 - rn / a, (r @ v) / math.sqrt(mu * a)
+        big_e = math.atan2(esin, ecos)
+        return big_e - esin
+
+    dm = (mean_anomaly(r2, v2, n2) - mean_anomaly(r1, v1, n1)) % (2.0 * math.pi)
+    return dm / n
+
+
+@pytest.mark.parametrize("r2", EXTREME_GEOMETRIES)
+@pytest.mark.parametrize("tof", [1e-9, 1e-6, 1e-3, 1e5])
+def test_extreme_flight_times_arrive(r2, tof):
+    r1, r2 = np.array([100.0, 0.0, 0.0]), np.array(r2)
+    v1, v2 = lambert(r1, r2, tof, MU_SMALL)
+    rf, vf = propagate(r1, v1, tof, mu=MU_SMALL)
+    assert np.linalg.norm(rf - r2) < 1e-6  # m
+    assert np.allclose(vf, v2, rtol=1e-6, atol=1e-9 * np.linalg.norm(v2))
+    if tof <= 1e-3:  # a straight line at speed chord / tof
+        assert np.linalg.norm(v1) == pytest.approx(np.linalg.norm(r2 - r1) / tof, rel=1e-6)
+
+
+@pytest.mark.parametrize("r2", EXTREME_GEOMETRIES)
+@pytest.mark.parametrize("tof", [3e7, 1e8, 1e10, 1e12])
+def test_very_long_flight_times_satisfy_keplers_equation(r2, tof):
+    r1, r2 = np.array([100.0, 0.0, 0.0]), np.array(r2)
+    v1, v2 = lambert(r1, r2, tof, MU_SMALL)
+    assert kepler_time(r1, v1, r2, v2, MU_SMALL) == pytest.approx(tof, rel=1e-8)
+    # same orbit at both ends: energy and angular momentum agree
+    e1, e2 = (0.5 * v @ v - MU_SMALL / np.linalg.norm(r) for r, v in ((r1, v1), (r2, v2)))
+    assert e2 == pytest.approx(e1, rel=1e-8, abs=1e-14)
+    assert np.allclose(np.cross(r1, v1), np.cross(r2, v2), rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.parametrize("tof", [1e-300, 1e18, 1e30, 1e300])
+@pytest.mark.parametrize("revs", [0, 1])
+def test_flight_times_beyond_double_precision_give_a_clear_error(tof, revs):
+    with pytest.raises(LambertError, match=r"tof|no solution with revs") as info:
+        lambert([100.0, 0.0, 0.0], [0.0, 100.0, 0.0], tof, MU_SMALL, revs=revs)
+    assert "math domain" not in str(info.value) or "tof=" in str(info.value)
+
+
+@pytest.mark.parametrize("tof", [1e-6, 3e7])
+def test_hop_guess_extreme_flight_times(tof):
+    r0, rf = np.array([200.0, 0.0, 0.0]), np.array([0.0, 150.0, 10.0])
+    v0, vf = hop_guess(GM, OMEGA, r0, rf, tof)
+    th = W * tof  # target where the body has carried rf by launch + tof, in the inertial frame of launch
+    rf_in = np.array([math.cos(th) * rf[0] - math.sin(th) * rf[1], math.sin(th) * rf[0] + math.cos(th) * rf[1], rf[2]])
+    v0_in = v0 + np.cross(OMEGA, r0)  # launch velocity in the inertial frame of launch
+    if tof < 1.0:
+        r_end, _ = propagate(r0, v0_in, tof)
+        assert np.linalg.norm(r_end - rf_in) < 1e-6
+    else:  # 3e7 s: an ellipse out to ~38 km; Kepler's equation is the sharper check
+        v1, v2 = lambert(r0, rf_in, tof, GM)
+        assert np.allclose(v1, v0_in, rtol=1e-9)
+        assert kepler_time(r0, v1, rf_in, v2, GM) == pytest.approx(tof, rel=1e-8)
+    assert np.all(np.isfinite(vf))
+
+
+def test_position_of_wrong_shape_is_named():
+    with pytest.raises(LambertError, match=r"r0 must have shape \(3,\) \[m\], got shape \(2, 3\).*once per row"):
+        hop_guess(GM, OMEGA, np.ones((2, 3)), R2, 3600.0)
+    with pytest.raises(LambertError, match=r"r1 must have shape \(3,\) \[m\], got shape \(2, 3\)"):
+        lambert(np.ones((2, 3)), R2, 3600.0, GM)
