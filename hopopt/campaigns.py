@@ -38,7 +38,9 @@ a given seed whatever the executor, worker count or chunk size.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
+import inspect
 import json
 import logging
 import math
@@ -47,6 +49,7 @@ import os
 import pickle
 import threading
 import time
+from collections.abc import Mapping
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -257,6 +260,33 @@ def _run(fn, chunks, args, executor, progress: bool, desc: str, on_error):
     return out, cpu, wall
 
 
+def _check_options(options, func, fixed: dict, arg: str) -> dict:
+    """``options`` as a dict of keyword arguments of ``func``, checked by name before any work is done.
+
+    ``fixed`` maps the keyword arguments the campaign sets itself to why they cannot be passed. An unknown
+    name (a typo such as ``tolerance`` for ``tol``) raises a ValueError naming it, the likely intended one
+    and the valid ones, instead of failing inside every task.
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"{arg} must be a dict of keyword arguments of {func.__name__}, got "
+                         f"{type(options).__name__}")
+    params = inspect.signature(func).parameters
+    valid = [n for n, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY and n not in fixed]
+    for k in options:
+        if k in fixed:
+            raise ValueError(f"{arg}[{k!r}] cannot be set for a campaign ({fixed[k]})")
+        if not isinstance(k, str) or k not in valid:
+            name = str(k)
+            near = [v for v in valid if len(v) >= 3 and (name.startswith(v) or v.startswith(name))]
+            near += [v for v in difflib.get_close_matches(name, valid, n=2) if v not in near]
+            hint = f"; did you mean {' or '.join(repr(v) for v in near[:2])}?" if near else ""
+            raise ValueError(f"{arg}[{k!r}]: {func.__name__} has no keyword argument {k!r}{hint} "
+                             f"Valid {arg}: {', '.join(valid)}")
+    return dict(options)
+
+
 def _check_run_args(executor, chunksize) -> None:
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ValueError(f"executor must be a concurrent.futures.Executor (with .submit) or None, "
@@ -319,13 +349,17 @@ class ReachabilityResult:
         solve_hop calls made.
     n_workers, chunksize : int
     success : bool
-        The campaign ran (every target has a speed or a reason).
+        The campaign ran: every hop returned a result (converged or not), so every target has a
+        speed or a reason. False when a hop or a whole task raised (an error, not a finding: those
+        targets' reachability is unknown); ``message`` and ``n_errors`` say how many and why.
     message : str
     wall_time : float [s]
     task_cpu_time, task_wall_time : float [s]
         CPU time of the task threads and wall time of the tasks, summed
         (``task_cpu_time / (wall_time * n_workers)`` is the parallel
         efficiency actually obtained on a shared machine).
+    n_errors : int
+        Hops that raised instead of returning a result (all hops of a task that raised).
     """
 
     site: np.ndarray
@@ -354,34 +388,70 @@ class ReachabilityResult:
     wall_time: float
     task_cpu_time: float = 0.0
     task_wall_time: float = 0.0
+    n_errors: int = 0
 
     _ARRAYS = ("site", "targets", "facets", "chord", "tof_grid", "min_speed", "best_tof", "best_v0", "reachable",
                "speed_grid", "converged_grid", "admissible_grid")
     _SCALARS = ("mode", "max_range", "seed", "body_name", "gravity", "n_hops", "n_workers", "chunksize", "success",
-                "message", "wall_time", "task_cpu_time", "task_wall_time")
+                "message", "wall_time", "task_cpu_time", "task_wall_time", "n_errors")
 
     @property
     def n_reachable(self) -> int:
         return int(self.reachable.sum())
 
     def save(self, path) -> Path:
-        """Write the result to ``path`` (``.npz``; arrays, reasons and metadata). Returns the path."""
+        """Write the result to ``path`` (``.npz``; arrays, reasons and metadata), atomically. Returns the path.
+
+        The file is written under a unique temporary name in the same folder and renamed over
+        ``path`` (see :func:`hopopt.io.results.atomic_write_bytes`): readers and concurrent savers
+        never see a partial file.
+        """
+        import io
+
+        from .io.results import atomic_write_bytes
+
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz")
         meta = {k: getattr(self, k) for k in self._SCALARS}
-        np.savez_compressed(path, **{k: getattr(self, k) for k in self._ARRAYS},
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **{k: getattr(self, k) for k in self._ARRAYS},
                             reasons=np.array(self.reasons, dtype=str), meta=np.array(json.dumps(meta)))
-        return path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return atomic_write_bytes(path, buf.getvalue())
 
     @classmethod
     def load(cls, path) -> ReachabilityResult:
-        """Read a result written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in cls._ARRAYS}
-            reasons = [str(s) for s in z["reasons"]]
-        return cls(**arrays, reasons=reasons, **meta)
+        """Read a result written by :meth:`save`.
+
+        Raises
+        ------
+        FileNotFoundError
+            No such file.
+        hopopt.io.results.ResultFileError
+            Not an NPZ file written by :meth:`save` (corrupted, truncated or another file).
+        """
+        from .io.results import ResultFileError
+
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"reachability file {path} not found")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [k for k in (*cls._ARRAYS, "reasons", "meta") if k not in z.files]
+                if missing:
+                    raise ResultFileError(f"{path} is not a ReachabilityResult file: no {missing}")
+                meta = json.loads(str(z["meta"]))
+                arrays = {k: z[k] for k in cls._ARRAYS}
+                reasons = [str(s) for s in z["reasons"]]
+            if not isinstance(meta, dict) or set(meta) - set(cls._SCALARS):
+                raise ResultFileError(f"{path}: bad metadata entry")
+            return cls(**arrays, reasons=reasons, **meta)
+        except ResultFileError:
+            raise
+        except Exception as exc:  # zipfile.BadZipFile, EOFError, ValueError, TypeError, ...
+            raise ResultFileError(f"{path} is not a readable ReachabilityResult file "
+                                  f"({type(exc).__name__}: {exc})") from None
 
     def plot(self, body, *, ax=None, path=None, cmap: str = "viridis", title: str | None = None):
         """Mesh coloured by minimum launch speed; see :func:`plot_reachability`."""
@@ -524,11 +594,13 @@ def _reach_task(idx, spec, site, targets, tof_grid, hop_options):
         conv = np.zeros(m, bool)
         adm = np.zeros(m, bool)
         why = []
+        n_err = 0
         for j, tof in enumerate(tof_grid):
             try:
                 h = solve_hop(body, site, targets[i], float(tof), on_failure="return", **hop_options)
-            except Exception as exc:  # a failing hop is recorded, never dropped
-                why.append(f"tof {tof:g} s: {type(exc).__name__}: {exc}")
+            except Exception as exc:  # an error, not a finding: recorded, counted, and the campaign fails
+                why.append(f"tof {tof:g} s: error {type(exc).__name__}: {exc}")
+                n_err += 1
                 continue
             conv[j] = h.success
             adm[j] = h.admissible
@@ -537,7 +609,7 @@ def _reach_task(idx, spec, site, targets, tof_grid, hop_options):
                 v0[j] = h.v0
             if not h.admissible:
                 why.append(f"tof {tof:g} s: " + "; ".join(h.violations))
-        out.append((int(i), speed, v0, conv, adm, why))
+        out.append((int(i), speed, v0, conv, adm, why, n_err))
     return out
 
 
@@ -581,7 +653,7 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
         Facets/samples closer to the site than this are not targets.
     surface_tol : float [m]
     hop_options : dict, optional
-        Extra keyword arguments of :func:`hopopt.solve_hop` (e.g. ``tol``).
+        Extra keyword arguments of :func:`hopopt.solve_hop` (e.g. ``tol``), checked by name up front.
 
     Returns
     -------
@@ -591,7 +663,16 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
     ------
     ValueError
         Site off the surface, ``max_range <= 0``, empty or non-positive
-        ``tof_grid``, bad ``targets`` or ``chunksize``, unpicklable field.
+        ``tof_grid``, bad ``targets`` or ``chunksize``, unpicklable field, an
+        unknown ``hop_options`` name (the message suggests the intended one
+        and lists the valid ones).
+
+    Notes
+    -----
+    A hop that raises (rather than returning a non-converged result), or a task
+    that raises in the executor, is an error: the result then has
+    ``success=False``, ``n_errors`` > 0 and a message with the counts and the
+    first error; the affected targets keep their reasons.
     """
     t0 = time.perf_counter()
     _check_run_args(executor, chunksize)
@@ -604,10 +685,11 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
         raise ValueError(f"min_range must be a number >= 0 [m], got {min_range!r}") from None
     if not (0 <= min_range < max_range):
         raise ValueError(f"min_range must be in [0, max_range={max_range:g}) [m], got {min_range!r}")
-    hop_options = dict(hop_options or {})
-    for k in ("on_failure", "polish_with"):
-        if k in hop_options:
-            raise ValueError(f"hop_options[{k!r}] cannot be set for a campaign (failures are always returned)")
+    from .hop import solve_hop
+
+    hop_options = _check_options(hop_options, solve_hop, {
+        "on_failure": "failures are always returned", "polish_with": "the hop is solved on the body's own field"},
+        "hop_options")
     spec = body_spec(body)
     local = _get_body(spec)
     site, _ = _surface_point(local, site, "site", surface_tol)
@@ -651,6 +733,8 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
     conv = np.zeros((n, m), bool)
     adm = np.zeros((n, m), bool)
     reasons = [""] * n
+    errors = np.zeros(n, dtype=np.int64)  # hops per target that raised (whole task: all of its hops)
+    err_reasons: list[str] = []
     for i in np.nonzero(~in_range)[0]:
         reasons[i] = (f"chord {chord[i]:.4g} m is beyond max_range {max_range:g} m" if chord[i] > max_range else
                       f"chord {chord[i]:.4g} m is within min_range {min_range:g} m of the site")
@@ -665,14 +749,18 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
 
             def on_error(idx, exc):
                 return [(int(i), np.full(m, np.nan), np.full((m, 3), np.nan), np.zeros(m, bool), np.zeros(m, bool),
-                         [f"task failed: {type(exc).__name__}: {exc}"]) for i in idx]
+                         [f"task failed: {type(exc).__name__}: {exc}"], m) for i in idx]
             res, task_cpu, task_wall = _run(_reach_task, chunks, (spec, site, pts, grid, hop_options), ex,
                                             progress, "reachability", on_error)
             for rows in res.values():
-                for i, sp, v0, cv, ad, why in rows:
+                for i, sp, v0, cv, ad, why, n_err in rows:
                     speed_grid[i], v0_grid[i], conv[i], adm[i] = sp, v0, cv, ad
+                    errors[i] = n_err
+                    if n_err:
+                        err_reasons.append(next(w for w in why if ": error " in w or w.startswith("task failed")))
                     if not ad.any():
-                        reasons[i] = f"no admissible hop over {m} flight time(s): " + " | ".join(why)
+                        reasons[i] = (f"no admissible hop over {m} flight time(s): " if not n_err else
+                                      f"{n_err} of {m} hop(s) raised: ") + " | ".join(why)
     finally:
         if own:
             ex.shutdown(wait=True)
@@ -685,14 +773,23 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
     best_v0 = np.where(reachable[:, None], v0_grid[rows, jbest], np.nan)
     msg = (f"{int(reachable.sum())}/{n} targets reachable ({mode}, {m} flight times, {len(work) * m} hops, "
            f"{n_workers} workers)")
-    log.info("reachability: %s", msg)
+    n_errors = int(errors.sum())
+    ok = n_errors == 0
+    if not ok:
+        msg = (f"campaign failed: {n_errors} of {len(work) * m} hops raised an error instead of returning a result, "
+               f"for {int((errors > 0).sum())}/{n} targets (first: {err_reasons[0]}); their reachability is "
+               f"unknown, not False. {msg}")
+        log.warning("reachability: %s", msg)
+    else:
+        log.info("reachability: %s", msg)
     return ReachabilityResult(
         site=site, targets=pts, facets=facets, chord=chord, tof_grid=grid, min_speed=min_speed, best_tof=best_tof,
         best_v0=best_v0, reachable=reachable, reasons=reasons, speed_grid=speed_grid, converged_grid=conv,
         admissible_grid=adm, mode=mode, max_range=max_range, seed=_seed_int(seed),
         body_name=local.name, gravity=spec.kind if spec.kind != "pickled" else local.gravity.name,
-        n_hops=int(len(work) * m), n_workers=int(n_workers), chunksize=int(chunksize_used), success=True,
-        message=msg, wall_time=time.perf_counter() - t0, task_cpu_time=task_cpu, task_wall_time=task_wall)
+        n_hops=int(len(work) * m), n_workers=int(n_workers), chunksize=int(chunksize_used), success=ok,
+        message=msg, wall_time=time.perf_counter() - t0, task_cpu_time=task_cpu, task_wall_time=task_wall,
+        n_errors=n_errors)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -749,11 +846,14 @@ class DispersionResult:
     escape_radius : float [m]
     n_workers, chunksize : int
     success : bool
-        At least two samples landed (the covariance exists).
+        At least two samples landed (the covariance exists) and no sample or task raised an error.
     message : str
     wall_time : float [s]
     task_cpu_time, task_wall_time : float [s]
         Summed over the tasks (see :class:`ReachabilityResult`).
+    n_errors : int
+        Samples whose propagation (or whole task) raised; they count as failed and make
+        ``success`` False.
     """
 
     landing_points: np.ndarray
@@ -787,6 +887,7 @@ class DispersionResult:
     wall_time: float
     task_cpu_time: float = 0.0
     task_wall_time: float = 0.0
+    n_errors: int = 0
     extra: dict = field(default_factory=dict)
 
     def ellipse_points(self, k: float = 1.0, n: int = 100) -> np.ndarray:
@@ -825,9 +926,9 @@ def _disp_task(idx, spec, r0, velocities, max_time, escape_radius, prop_options)
         try:
             tr = propagate(body, r0, v, max_time, stop_at_impact=True, **prop_options)
             if not tr.success:
-                out.append((int(i), 2, None, np.nan, f"integrator failed: {tr.message}"))
+                out.append((int(i), 2, None, np.nan, f"integrator failed: {tr.message}", False))
             elif tr.impact_point is not None:
-                out.append((int(i), 0, np.asarray(tr.impact_point, float), float(tr.impact_time), ""))
+                out.append((int(i), 0, np.asarray(tr.impact_point, float), float(tr.impact_time), "", False))
             else:
                 r, vr = tr.final_state[:3], tr.final_state[3:]
                 vi = vr + np.cross(w, r)
@@ -835,12 +936,13 @@ def _disp_task(idx, spec, r0, velocities, max_time, escape_radius, prop_options)
                 dist = float(np.linalg.norm(r - com))
                 if energy >= 0 or dist > escape_radius:
                     out.append((int(i), 1, None, np.nan, f"escaped: no impact in {max_time:g} s, inertial energy "
-                                f"{energy:.3g} m^2/s^2, {dist:.4g} m from the centre of mass"))
+                                f"{energy:.3g} m^2/s^2, {dist:.4g} m from the centre of mass", False))
                 else:
                     out.append((int(i), 2, None, np.nan, f"no impact within max_time={max_time:g} s and still bound "
-                                f"(energy {energy:.3g} m^2/s^2, {dist:.4g} m from the centre): increase max_time"))
-        except Exception as exc:  # recorded, never dropped
-            out.append((int(i), 2, None, np.nan, f"{type(exc).__name__}: {exc}"))
+                                f"(energy {energy:.3g} m^2/s^2, {dist:.4g} m from the centre): increase max_time",
+                                False))
+        except Exception as exc:  # an error: recorded, never dropped, and the campaign fails
+            out.append((int(i), 2, None, np.nan, f"error {type(exc).__name__}: {exc}", True))
     return out
 
 
@@ -896,7 +998,8 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
     ------
     ValueError
         Negative or non-finite sigmas, ``n_samples < 1``, ``max_time <= 0``,
-        a hop without a launch velocity.
+        a hop without a launch velocity, a hop that did not converge
+        (``hop.success`` False), an unknown ``propagate_options`` name.
     """
     t0 = time.perf_counter()
     _check_run_args(executor, chunksize)
@@ -921,11 +1024,17 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
     (rf,), _ = as_points(hop.rf, "hop.rf")
     if not np.linalg.norm(v0) > 0:
         raise ValueError("hop.v0 is zero: a dispersion needs a launch velocity")
+    if not bool(getattr(hop, "success", True)):
+        miss = float(getattr(hop, "miss", float("nan")))
+        raise ValueError(
+            f"hop did not converge (success=False, miss {miss:.3g} m: {getattr(hop, 'message', '')}): its v0 does "
+            "not carry the rover to hop.rf, so the scatter would be offset by that miss rather than spread by the "
+            "launch errors; solve the hop to convergence first (more max_iter, another tof or guess)")
     max_time = MAX_TIME_FACTOR * float(hop.tof) if max_time is None else positive(max_time, "max_time", "s")
-    prop_options = dict(propagate_options or {})
-    for k in ("stop_at_impact", "stm", "t_eval"):
-        if k in prop_options:
-            raise ValueError(f"propagate_options[{k!r}] is fixed by the campaign")
+    from .dynamics import propagate
+
+    prop_options = _check_options(propagate_options, propagate, dict.fromkeys(
+        ("stop_at_impact", "stm", "t_eval"), "fixed by the campaign"), "propagate_options")
     root = np.random.SeedSequence(seed)
     entropy = int(root.entropy)
 
@@ -944,16 +1053,17 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
         chunks, cs = _chunks(n, chunksize, n_workers)
 
         def on_error(idx, exc):
-            return [(int(i), 2, None, np.nan, f"task failed: {type(exc).__name__}: {exc}") for i in idx]
+            return [(int(i), 2, None, np.nan, f"task failed: {type(exc).__name__}: {exc}", True) for i in idx]
         res, task_cpu, task_wall = _run(_disp_task, chunks, (spec, r0, vel, max_time, escape_radius, prop_options),
                                         ex, progress, "dispersion", on_error)
         nominal = _disp_task([0], spec, r0, v0[None], max_time, escape_radius, prop_options)[0]
     finally:
         if own:
             ex.shutdown(wait=True)
+    errored = np.zeros(n, bool)
     for rows in res.values():
-        for i, st, p, t, why in rows:
-            status[i], reasons[i], times[i] = st, why, t
+        for i, st, p, t, why, err in rows:
+            status[i], reasons[i], times[i], errored[i] = st, why, t, err
             if p is not None:
                 landing[i] = p
     landed, escaped, failed = status == 0, status == 1, status == 2
@@ -984,10 +1094,14 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
         mean = offsets[landed].mean(axis=0) if k else np.full(2, np.nan)
         cov, semi, orient = np.full((2, 2), np.nan), np.full(2, np.nan), float("nan")
         ok, msg = False, f"only {k} sample(s) landed: no covariance or ellipse; "
+    if errored.any():
+        ok = False
+        msg = (f"campaign failed: {int(errored.sum())} of {n} samples raised an error instead of being propagated "
+               f"(first: {reasons[int(np.argmax(errored))]}); " + msg)
     p_esc = float(escaped.mean())
     msg += (f"{k} landed, {int(escaped.sum())} escaped, {int(failed.sum())} failed of {n} "
             f"(speed_sigma {sig['speed_sigma']:g}, angle_sigma {sig['angle_sigma']:g} rad, {n_workers} workers)")
-    log.info("dispersion: %s", msg)
+    (log.info if ok else log.warning)("dispersion: %s", msg)
     nom_pt = nominal[2] if nominal[1] == 0 else np.full(3, np.nan)
     return DispersionResult(
         landing_points=landing, impact_times=times, launch_velocities=vel, landed=landed, escaped=escaped,
@@ -997,4 +1111,4 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
         angle_sigma=sig["angle_sigma"], n_samples=n, seed=entropy, max_time=float(max_time),
         escape_radius=float(escape_radius), n_workers=int(n_workers), chunksize=int(cs), success=ok,
         message=msg, wall_time=time.perf_counter() - t0, task_cpu_time=task_cpu, task_wall_time=task_wall,
-        extra={"nominal_reason": nominal[4]})
+        n_errors=int(errored.sum()), extra={"nominal_reason": nominal[4]})

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -305,3 +305,86 @@ def test_sampled_targets_in_range_and_reproducible(sphere_pm, pool):
     assert np.abs(b.signed_height(a.targets)).max() < 1e-9
     again = reachability(b, site, max_range=40.0, tof_grid=[2000.0], targets=4, seed=a.seed, executor=pool)
     assert np.array_equal(a.targets, again.targets) and np.array_equal(a.speed_grid, again.speed_grid, equal_nan=True)
+
+
+# --------------------------------------------------------------------------------- failures are not results
+class _RaisingExecutor(ThreadPoolExecutor):
+    """An executor whose every task raises (a lost worker, a broken environment)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        def boom():
+            raise RuntimeError("worker lost")
+        return super().submit(boom)
+
+
+def _three_targets(b):
+    V = b.mesh.vertices
+    phis = np.degrees(np.arccos(np.clip(V @ V[0] / R**2, -1, 1)))
+    return V[0], V[[int(np.argmin(np.abs(phis - a))) for a in (10, 15, 20)]]
+
+
+def test_reachability_rejects_a_misspelt_hop_option_up_front(sphere_pm, pool):
+    site, targets = _three_targets(sphere_pm)
+    with pytest.raises(ValueError, match=r"hop_options\['tolerance'\].*no keyword argument.*did you mean 'tol'") as e:
+        reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0], targets=targets, executor=pool,
+                     hop_options={"tolerance": 1e-3})
+    assert "Valid hop_options: tol, max_iter" in str(e.value)
+    with pytest.raises(ValueError, match=r"hop_options\['on_failure'\] cannot be set"):
+        reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0], targets=targets, executor=pool,
+                     hop_options={"on_failure": "raise"})
+    with pytest.raises(ValueError, match="hop_options must be a dict"):
+        reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0], targets=targets, executor=pool,
+                     hop_options=[("tol", 1e-3)])
+
+
+def test_reachability_with_raising_tasks_is_not_a_success(sphere_pm):
+    site, targets = _three_targets(sphere_pm)
+    with _RaisingExecutor(2) as ex:
+        res = reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0, 2000.0], targets=targets, executor=ex)
+    assert not res.success and res.n_errors == 6  # 3 targets x 2 flight times
+    assert "campaign failed: 6 of 6 hops raised" in res.message and "worker lost" in res.message
+    assert "3/3 targets" in res.message
+    assert all("task failed: RuntimeError: worker lost" in r for r in res.reasons)
+    # the same targets with a working executor: a success, all reachable, no errors
+    with ThreadPoolExecutor(2) as ex:
+        good = reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0, 2000.0], targets=targets,
+                            executor=ex)
+    assert good.success and good.n_errors == 0 and good.reachable.all(), good.reasons
+
+
+def test_reachability_with_hops_that_raise_is_not_a_success(sphere_pm, pool):
+    site, targets = _three_targets(sphere_pm)
+    res = reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0], targets=targets, executor=pool,
+                       hop_options={"method": "no-such-integrator"})
+    assert not res.success and res.n_errors == 3 and not res.reachable.any()
+    assert "3 of 3 hops raised" in res.message and "error ValueError" in res.message and "method" in res.message
+
+
+def test_dispersion_refuses_a_hop_that_did_not_converge(sphere_exact, exact_hop, pool):
+    # the issue's case: a hop returned with on_failure="return" after missing its target by 56 m
+    bad = dataclasses.replace(exact_hop, v0=1.3 * exact_hop.v0, success=False, miss=56.0,
+                              message="did not converge in 25 iterations")
+    with pytest.raises(ValueError, match=r"hop did not converge \(success=False, miss 56 m: did not converge in 25"):
+        dispersion(sphere_exact, bad, speed_sigma=0.01, angle_sigma=0.01, n_samples=3, seed=0, executor=pool)
+
+
+def test_dispersion_with_raising_tasks_is_not_a_success(sphere_exact, exact_hop):
+    with _RaisingExecutor(2) as ex:
+        d = dispersion(sphere_exact, exact_hop, speed_sigma=0.01, angle_sigma=0.01, n_samples=4, seed=0,
+                       executor=ex)
+    assert not d.success and d.n_errors == 4 and d.failed.all()
+    assert "campaign failed: 4 of 4 samples raised" in d.message and "worker lost" in d.message
+    with pytest.raises(ValueError, match=r"propagate_options\['rtols'\].*did you mean 'rtol'"):
+        dispersion(sphere_exact, exact_hop, speed_sigma=0.01, angle_sigma=0.01, n_samples=4, seed=0,
+                   propagate_options={"rtols": 1e-9})
+
+
+def test_reachability_file_errors_are_result_file_errors(tmp_path):
+    from hopopt.io.results import ResultFileError
+
+    (tmp_path / "junk.npz").write_bytes(b"\x00garbage")
+    with pytest.raises(ResultFileError, match="not a readable ReachabilityResult"):
+        ReachabilityResult.load(tmp_path / "junk.npz")
+    np.savez(tmp_path / "other.npz", a=np.arange(3))
+    with pytest.raises(ResultFileError, match="not a ReachabilityResult file"):
+        ReachabilityResult.load(tmp_path / "other.npz")
