@@ -17,13 +17,20 @@ from .gravity.model import GravityEval, GravityModel
 log = logging.getLogger(__name__)
 
 _UNITS = {"m": 1.0, "km": 1000.0}
+#: a file read with units="km" whose largest extent exceeds this [m] is probably in metres: the largest
+#: bodies visited by landers are ~1000 km (Ceres), those rovers hop on well below 100 km (Eros: 34 km)
+KM_FILE_SUSPECT_EXTENT = 150e3
+#: facets with an area below this fraction of (mean edge length)^2 count as zero-area (degenerate)
+DEGENERATE_AREA = 1e-10
+#: relative tolerance of the triangle-triangle test: contacts closer than this to an edge or vertex are ignored
+_TT_TOL = 1e-9
 
 
 class MeshError(ValueError):
     """A shape model that cannot be used as a body (open, inconsistent, degenerate)."""
 
 
-def _check_mesh(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
+def _check_mesh(mesh: trimesh.Trimesh, name: str, check_self_intersection: bool = True) -> trimesh.Trimesh:
     if len(mesh.faces) < 4:
         raise MeshError(f"{name}: mesh has {len(mesh.faces)} facets; a closed body needs at least 4")
     finite = np.isfinite(mesh.vertices).all(axis=1)
@@ -46,11 +53,179 @@ def _check_mesh(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     if not np.isfinite(vol) or abs(vol) < 1e-12 * float(mesh.scale) ** 3:
         raise MeshError(f"{name}: mesh encloses zero volume ({vol:.3g} m^3): it is flat or degenerate; "
                         "check the shape model (and that no axis was scaled to zero)")
+    _check_degenerate(mesh, name)
+    if check_self_intersection:
+        pairs = self_intersections(mesh.vertices, mesh.faces, max_pairs=5)
+        if len(pairs):
+            p = mesh.triangles_center[pairs[0, 0]]
+            raise MeshError(
+                f"{name}: the surface intersects itself (facets {pairs[0, 0]} and {pairs[0, 1]} cross near "
+                f"{np.round(p, 3).tolist()} m; {len(pairs)}{'+' if len(pairs) == 5 else ''} crossing pairs found): "
+                "the enclosed volume, mass and gravity would be wrong. Repair the shape model (e.g. remesh it), "
+                "or pass check_self_intersection=False to skip this test at your own risk")
+    _check_shells(mesh, name)
     if vol < 0:
         warnings.warn(f"{name}: facet normals point inward (volume {vol:.4g} m^3); flipping them",
                       UserWarning, stacklevel=3)
         mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[:, ::-1], process=False)
     return mesh
+
+
+def _check_degenerate(mesh: trimesh.Trimesh, name: str) -> None:
+    """MeshError for facets with (near) zero area: repeated or collinear corners (no normal, no gravity term)."""
+    edge = float(mesh.edges_unique_length.mean())
+    area = mesh.area_faces
+    bad = ~(area > DEGENERATE_AREA * edge * edge)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise MeshError(
+            f"{name}: {int(bad.sum())} facet(s) have zero area (first: facet {k}, vertices "
+            f"{mesh.faces[k].tolist()}, area {area[k]:.3g} m^2 vs mean edge {edge:.3g} m): their corners coincide or "
+            "are collinear, so they have no normal and the polyhedral field is undefined. Remove them and re-close "
+            "the surface (trimesh: mesh.merge_vertices(); mesh.update_faces(mesh.nondegenerate_faces())), or fix "
+            "the shape model")
+
+
+def _check_shells(mesh: trimesh.Trimesh, name: str) -> None:
+    """MeshError when the mesh is several closed shells one of which lies inside another (volume counted twice);
+    disjoint shells (e.g. a contact binary stored as two bodies) are accepted."""
+    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    n = int(labels.max()) + 1 if len(labels) else 1
+    if n == 1:
+        return
+    shells = [trimesh.Trimesh(mesh.vertices, mesh.faces[labels == i], process=False) for i in range(n)]
+    for i, a in enumerate(shells):
+        probe = a.vertices[a.faces[0]].mean(axis=0)[None]
+        for j, b in enumerate(shells):
+            if i != j and bool(b.contains(probe)[0]):
+                raise MeshError(
+                    f"{name}: the mesh has {n} closed shells and shell {i} ({len(a.faces)} facets) lies inside (or "
+                    f"overlaps) shell {j} ({len(b.faces)} facets): the overlap is counted twice in the volume, mass "
+                    "and gravity. Keep one outer surface (trimesh: mesh.split(), then a boolean union) or fix the "
+                    "shape model")
+    log.info("%s: %d disjoint closed shells", name, n)
+
+
+def self_intersections(vertices, faces, *, max_pairs: int | None = None) -> np.ndarray:
+    """Pairs of facets that cross each other (facets sharing a vertex are not tested).
+
+    Candidate pairs come from KD-trees of facet centroids (bounding spheres that overlap); each is
+    tested for an edge of one triangle meeting the other (Moller-Trumbore, vectorised), which finds
+    every crossing and every contact of non-neighbouring facets. Coplanar overlaps are not reported.
+
+    Parameters
+    ----------
+    vertices : (nv, 3) float [m]
+    faces : (nf, 3) int
+    max_pairs : int, optional
+        Stop after this many pairs (a quick yes/no).
+
+    Returns
+    -------
+    (k, 2) int64
+        Crossing facet pairs (i < j).
+
+    Notes
+    -----
+    Cost: ~500k candidate pairs and 1-2 s for the 49,152-facet Gaskell Itokawa model on one core of
+    a loaded machine (about as long as the rest of loading it; ``check_self_intersection=False`` of
+    :class:`Body` and :meth:`Body.from_file` skips it).
+    """
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces, dtype=np.int64)
+    tri = v[f]
+    c = tri.mean(axis=1)
+    rad = np.sqrt(((tri - c[:, None]) ** 2).sum(axis=2)).max(axis=1)
+    p = _candidate_pairs(c, rad)
+    if len(p) == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    i, j = p[:, 0], p[:, 1]
+    p = p[((lo[i] <= hi[j]) & (lo[j] <= hi[i])).all(axis=1)]  # bounding boxes overlap
+    i, j = p[:, 0], p[:, 1]
+    p = p[~(f[i][:, :, None] == f[j][:, None, :]).any(axis=(1, 2))]  # neighbours (a shared vertex) are not tested
+    # separating planes: all corners of one facet strictly on one side of the other's plane (the common case on a
+    # smooth surface: the next ring of facets curves away below the plane)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    for a_, b_ in ((0, 1), (1, 0)):
+        ia, ib = p[:, a_], p[:, b_]
+        d = np.einsum("mkj,mj->mk", tri[ib] - tri[ia][:, :1], nrm[ia])
+        eps = _TT_TOL * (rad[ia] + rad[ib])[:, None]
+        p = p[~((d > eps).all(axis=1) | (d < -eps).all(axis=1))]
+    out = []
+    found = 0
+    for s in range(0, len(p), 200_000):
+        q = p[s:s + 200_000]
+        a, b = tri[q[:, 0]], tri[q[:, 1]]
+        hit = np.zeros(len(q), dtype=bool)
+        for k in range(3):
+            hit |= _segment_crosses(a[:, k], a[:, (k + 1) % 3], b)
+            hit |= _segment_crosses(b[:, k], b[:, (k + 1) % 3], a)
+        out.append(q[hit])
+        found += int(hit.sum())
+        if max_pairs is not None and found >= max_pairs:
+            break
+    res = np.concatenate(out) if out else np.empty((0, 2), dtype=np.int64)
+    return res[:max_pairs] if max_pairs is not None else res
+
+
+def _candidate_pairs(c: np.ndarray, rad: np.ndarray) -> np.ndarray:
+    """(k, 2) facet pairs i < j whose bounding spheres (centre ``c``, radius ``rad``) overlap.
+
+    Facets are grouped by size (classes a factor sqrt(2) apart) and each pair of classes is searched
+    with the sum of the classes' largest radii, so a few large facets do not widen every search.
+    """
+    from scipy.spatial import cKDTree
+
+    floor = max(float(rad.min()), 1e-12 * float(rad.max()), 1e-300)
+    cls = np.floor(2.0 * np.log2(np.maximum(rad, floor) / floor)).astype(np.int64)
+    groups = [(np.nonzero(cls == k)[0]) for k in np.unique(cls)]
+    trees = [(idx, cKDTree(c[idx]), float(rad[idx].max())) for idx in groups]
+    out = []
+    for a, (ia, ta, ra) in enumerate(trees):
+        for ib, tb, rb in trees[a:]:
+            m = ta.sparse_distance_matrix(tb, ra + rb, output_type="ndarray")
+            i, j = ia[m["i"]], ib[m["j"]]
+            keep = m["v"] <= rad[i] + rad[j]  # the bounding spheres overlap
+            if ib is ia:
+                keep &= i < j  # each unordered pair once, no self pairs
+            out.append(np.stack([np.minimum(i[keep], j[keep]), np.maximum(i[keep], j[keep])], axis=1))
+    return np.concatenate(out).astype(np.int64) if out else np.empty((0, 2), dtype=np.int64)
+
+
+def _segment_crosses(p0: np.ndarray, p1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(m,) bool: segment p0-p1 (m, 3) meets triangle t (m, 3, 3) (closed, within a 1e-9 relative margin)."""
+    e1 = t[:, 1] - t[:, 0]
+    e2 = t[:, 2] - t[:, 0]
+    d = p1 - p0
+    h = np.cross(d, e2)
+    a = (e1 * h).sum(1)
+    scale = np.linalg.norm(d, axis=1) * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    ok = np.abs(a) > 1e-12 * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(ok, 1.0 / np.where(ok, a, 1.0), 0.0)
+        sv = p0 - t[:, 0]
+        u = inv * (sv * h).sum(1)
+        q = np.cross(sv, e1)
+        w = inv * (d * q).sum(1)
+        s = inv * (e2 * q).sum(1)
+    tol = _TT_TOL  # closed triangle and segment: a contact at an edge or vertex counts too
+    return ok & (u >= -tol) & (w >= -tol) & (u + w <= 1 + tol) & (s >= -tol) & (s <= 1 + tol)
+
+
+def _lacks_final_newline(path: Path) -> bool:
+    """True for a text shape file whose last byte is not a line break (often a truncated copy)."""
+    from .io.shapes import TRIMESH_EXTENSIONS
+
+    if path.suffix.lower() in TRIMESH_EXTENSIONS:  # binary formats
+        return False
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(-1, 2)
+            return fh.read(1) not in (b"\n", b"\r")
+    except OSError:
+        return False
 
 
 #: cached properties that depend only on the mesh (and density), shared by with_gravity's bodies
@@ -72,6 +247,18 @@ class Body:
     name : str
     gravity : GravityModel or None
         Field to evaluate; default the exact polyhedral field of ``mesh``.
+    validate : bool
+        Check the mesh (default): at least 4 facets, finite vertices, no zero-area facet, closed,
+        consistently wound, non-zero volume, no self-intersection, no shell inside another. A
+        failing check raises :class:`MeshError` naming the problem and the fix.
+    check_self_intersection : bool
+        Part of ``validate``: the facet-crossing test (:func:`self_intersections`, 1-2 s on 49k
+        facets). ``False`` skips it, for a mesh known to be clean.
+
+    Raises
+    ------
+    MeshError
+        (a ``ValueError``) for a mesh that fails a check.
 
     Examples
     --------
@@ -82,7 +269,8 @@ class Body:
     """
 
     def __init__(self, mesh: trimesh.Trimesh, density: float, rotation_period: float, *,
-                 name: str = "body", gravity: GravityModel | None = None, validate: bool = True):
+                 name: str = "body", gravity: GravityModel | None = None, validate: bool = True,
+                 check_self_intersection: bool = True):
         if not isinstance(mesh, trimesh.Trimesh):
             raise TypeError(f"mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
         self.name = str(name)
@@ -94,13 +282,13 @@ class Body:
         if not (period > 0):
             raise ValueError(f"rotation_period must be > 0 [s] (inf for no spin), got {rotation_period!r}")
         self.rotation_period = period
-        self.mesh = _check_mesh(mesh, self.name) if validate else mesh
+        self.mesh = _check_mesh(mesh, self.name, bool(check_self_intersection)) if validate else mesh
         self._gravity = gravity
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_file(cls, path, *, density: float, rotation_period: float, units: str = "m",
-                  name: str | None = None) -> Body:
+                  name: str | None = None, check_self_intersection: bool = True) -> Body:
         """Read a shape model: OBJ/PLY/STL (trimesh) or a PDS plate file (``.tab``, ICQ grid).
 
         Parameters
@@ -110,9 +298,22 @@ class Body:
         rotation_period : float [s]
         units : {"m", "km"}
             Length unit of the file; vertices are converted to metres. A mesh
-            whose extent suggests the other unit raises a warning.
+            whose extent suggests the other unit raises a warning: below
+            ``KM_SUSPECT_EXTENT`` (100 m) with ``"m"``, above
+            ``KM_FILE_SUSPECT_EXTENT`` (150 km) with ``"km"``.
         name : str, optional
             Default: the file name without extension.
+        check_self_intersection : bool
+            See :class:`Body`.
+
+        Raises
+        ------
+        FileNotFoundError
+        hopopt.io.shapes.ShapeFormatError
+            Unreadable or malformed file (the message names the file and line).
+        MeshError
+            A mesh that is not a valid closed body (the message names the file; a
+            file without a final line break is flagged as possibly truncated).
         """
         from .io.shapes import read_shape  # local: keeps import of hopopt light
 
@@ -125,11 +326,20 @@ class Body:
         if units == "m" and extent < _config.KM_SUSPECT_EXTENT:
             warnings.warn(f"{path.name}: largest extent is {extent:.3g} m; if the file is in km pass units='km'",
                           UserWarning, stacklevel=2)
-        if units == "km" and extent > 1e6:
-            warnings.warn(f"{path.name}: largest extent is {extent:.3g} m after km->m; "
-                          "if the file is in metres pass units='m'", UserWarning, stacklevel=2)
+        if units == "km" and extent > KM_FILE_SUSPECT_EXTENT:
+            km = extent / 1e3
+            warnings.warn(f"{path.name}: largest extent is {km:.4g} km with units='km' (file values up to {km:.4g}); "
+                          f"small bodies that rovers hop on are < {KM_FILE_SUSPECT_EXTENT / 1e3:g} km across: if the "
+                          f"file is in metres (a {km:.4g} m body) pass units='m'",
+                          UserWarning, stacklevel=2)
         mesh = trimesh.Trimesh(vertices, faces, process=True)
-        return cls(mesh, density, rotation_period, name=name or path.stem)
+        try:
+            return cls(mesh, density, rotation_period, name=name or path.stem,
+                       check_self_intersection=check_self_intersection)
+        except MeshError as exc:
+            if _lacks_final_newline(path):
+                raise MeshError(f"{exc} ({path} does not end with a line break: it may be truncated)") from None
+            raise
 
     def with_gravity(self, kind: str | GravityModel = "exact", **options) -> Body:
         """A body sharing this mesh that evaluates another field.

@@ -276,3 +276,79 @@ def test_with_gravity_shares_mesh_derived_caches():
     fresh = bodies.sphere(100.0, subdivisions=2).with_gravity("point_mass")
     assert "surface" not in fresh.__dict__  # nothing computed, nothing shared
     assert fresh.surface is not sq
+
+
+# ------------------------------------------------------------------ issue 15, class 8: meshes that are not bodies
+def _sliver(ico):
+    """ico with facet (a, b, c) split at the midpoint m of edge ab and a zero-area facet (a, b, m) closing the
+    T-junction: still closed and consistently wound."""
+    v, f = ico.vertices, ico.faces
+    a, b, c = f[0]
+    m = len(v)
+    faces = np.vstack([f[1:], [[a, m, c], [m, b, c], [a, b, m]]])
+    return trimesh.Trimesh(np.vstack([v, (v[a] + v[b]) / 2]), faces, process=False)
+
+
+def test_zero_area_facet_is_rejected_before_any_gravity_call(ico):
+    mesh = _sliver(ico)
+    assert mesh.is_watertight and mesh.is_winding_consistent  # only an area check can catch it
+    with pytest.raises(MeshError, match=rf"1 facet\(s\) have zero area \(first: facet {len(ico.faces) + 1}"):
+        Body(mesh, 2000.0, 3600.0, name="sliver")
+
+
+def _spike(ico):
+    """ico with vertex 0 pulled through the body and out of the far side: the surface crosses itself."""
+    v = ico.vertices.copy()
+    v[0] = -1.5 * v[0]
+    return trimesh.Trimesh(v, ico.faces, process=False)
+
+
+def test_self_intersecting_mesh_is_rejected(ico):
+    mesh = _spike(ico)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    with pytest.raises(MeshError, match=r"spike: the surface intersects itself \(facets \d+ and \d+ cross near"):
+        Body(mesh, 2000.0, 3600.0, name="spike")
+    # opting out accepts it (the caller's risk): its volume is not the body's
+    b = Body(mesh, 2000.0, 3600.0, name="spike", check_self_intersection=False)
+    assert abs(b.volume / ico.volume - 1) > 0.01
+
+
+def test_overlapping_and_nested_shells_are_rejected(ico):
+    shifted = ico.copy()
+    shifted.apply_translation([40.0, 0.0, 0.0])
+    overlap = trimesh.util.concatenate([ico, shifted])
+    assert overlap.is_watertight and overlap.volume == pytest.approx(2 * ico.volume)  # counted twice
+    with pytest.raises(MeshError, match="intersects itself"):
+        Body(overlap, 2000.0, 3600.0)
+    with pytest.raises(MeshError, match=r"2 closed shells and shell \d \(320 facets\) lies inside \(or overlaps\)"):
+        Body(overlap, 2000.0, 3600.0, check_self_intersection=False)  # the shell test alone also catches it
+    inner = trimesh.creation.icosphere(subdivisions=1, radius=20.0)
+    with pytest.raises(MeshError, match=r"shell 1 \(80 facets\) lies inside \(or overlaps\) shell 0"):
+        Body(trimesh.util.concatenate([ico, inner]), 2000.0, 3600.0)
+    far = ico.copy()
+    far.apply_translation([500.0, 0.0, 0.0])  # a binary: two disjoint shells are a valid body
+    pair = Body(trimesh.util.concatenate([ico, far]), 2000.0, 3600.0)
+    assert pair.volume == pytest.approx(2 * ico.volume, rel=1e-12)
+
+
+def test_self_intersections_finds_crossings_and_only_them(ico):
+    from hopopt.body import self_intersections
+
+    assert self_intersections(ico.vertices, ico.faces).shape == (0, 2)
+    pairs = self_intersections(_spike(ico).vertices, ico.faces)
+    assert len(pairs) > 0 and (pairs[:, 0] < pairs[:, 1]).all()
+    # every reported pair: one facet uses the moved vertex 0, the other does not (it is on the far side)
+    uses0 = (ico.faces == 0).any(axis=1)
+    assert np.all(uses0[pairs[:, 0]] != uses0[pairs[:, 1]])
+    # two triangles crossing like chain links, and the same pair pulled 1e-6 apart
+    a = [[0, 0, -1], [1, 0, 1], [-1, 0, 1]]
+    b = [[0, -1, 0], [0, 1, 0], [0, 0, 2]]
+    assert self_intersections(np.array(a + b, float), np.array([[0, 1, 2], [3, 4, 5]])).tolist() == [[0, 1]]
+    apart = np.array(a + [[x, y + 1e-6 + 1.0, z] for x, y, z in b], float)
+    assert self_intersections(apart, np.array([[0, 1, 2], [3, 4, 5]])).shape == (0, 2)
+
+
+def test_real_models_have_no_self_intersections(itokawa_1k):
+    from hopopt.body import self_intersections
+
+    assert self_intersections(itokawa_1k.mesh.vertices, itokawa_1k.mesh.faces).shape == (0, 2)

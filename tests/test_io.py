@@ -286,3 +286,133 @@ def test_garbage_trimesh_extension(tmp_path):
     p.write_text("hello\nworld\n")
     with pytest.raises(ShapeFormatError, match=r"junk\.obj.*Accepted formats"):
         read_shape(p)
+
+
+# ------------------------------------------------------------------------------------ issue 15, class 8: shape files
+def _sphere_obj(tmp_path, name="s.obj", radius=100.0):
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=radius)
+    return write_shape(tmp_path / name, ico.vertices, ico.faces), ico
+
+
+def test_latin1_comment_needs_no_charset_detection(tmp_path, monkeypatch):
+    import sys
+
+    p, ico = _sphere_obj(tmp_path)
+    q = tmp_path / "latin1.obj"
+    q.write_bytes(b"# shape model by J\xf6rg M\xfcller (Latin-1)\n" + p.read_bytes())
+    for mod in ("charset_normalizer", "chardet"):  # as on an install without them: no guessing is needed
+        monkeypatch.setitem(sys.modules, mod, None)
+    v, f = read_shape(q)
+    v_utf8, f_utf8 = read_shape(p)
+    np.testing.assert_array_equal(v, v_utf8)
+    np.testing.assert_array_equal(f, f_utf8)
+    np.testing.assert_allclose(v, ico.vertices, rtol=1e-11)  # written with 12 digits
+    b = Body.from_file(q, density=2000.0, rotation_period=3600.0)
+    assert b.volume == pytest.approx(ico.volume, rel=1e-10)
+
+
+@pytest.mark.parametrize("ext", [".obj", ".tab"])
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
+def test_non_finite_vertex_names_file_and_line(tmp_path, ext, bad):
+    p, _ = _sphere_obj(tmp_path)
+    lines = p.read_text().splitlines()
+    lines[5] = f"v {bad} 1.0 2.0"
+    q = tmp_path / f"nan{ext}"
+    q.write_text("# header\n" + "\n".join(lines) + "\n")
+    with pytest.raises(ShapeFormatError, match=rf"nan{ext}, line 7: vertex 6 has non-finite coordinates"):
+        read_shape(q)
+    with pytest.raises(ShapeFormatError, match="non-finite"):  # not "not watertight"
+        Body.from_file(q, density=2000.0, rotation_period=3600.0)
+
+
+def test_non_finite_vertex_in_plate_file(tmp_path):
+    p = tmp_path / "tetra.tab"
+    p.write_text("4\n1 0 0 0\n2 1 0 0\n3 0 NaN 0\n4 0 0 1\n4\n1 1 3 2\n2 1 2 4\n3 1 4 3\n4 2 3 4\n")
+    with pytest.raises(ShapeFormatError, match="line 4: vertex 3 has non-finite"):
+        read_shape(p)
+
+
+@pytest.mark.parametrize("cut,match", [
+    ("vertex", r"line \d+: vertex line .* holds 2 of the 3 numbers it needs \(is the file truncated\?\)"),
+    ("no_facets", r"no 'f i j k' facet lines after the \d+ vertices \(is the file truncated\?\)"),
+    ("facet", r"line \d+: facet line 'f \d+ \d+' has 2 vertex indices, a facet needs at least 3"),
+])
+def test_truncated_obj_names_the_line(tmp_path, cut, match):
+    p, _ = _sphere_obj(tmp_path)
+    text = p.read_text()
+    nv = sum(1 for line in text.splitlines() if line.startswith("v "))
+    if cut == "vertex":
+        lines = text.splitlines()[: nv // 2] + ["v 1.5 2.5"]
+    elif cut == "no_facets":
+        lines = text.splitlines()[:nv]
+    else:
+        lines = text.splitlines()[: nv + 100] + [" ".join(text.splitlines()[nv + 100].split()[:3])]
+    q = tmp_path / "cut.obj"
+    q.write_text("\n".join(lines))
+    with pytest.raises(ShapeFormatError, match=match):
+        Body.from_file(q, density=2000.0, rotation_period=3600.0)
+
+
+def test_obj_cut_at_a_line_end_is_flagged_as_possibly_truncated(tmp_path):
+    from hopopt import MeshError
+
+    p, _ = _sphere_obj(tmp_path)
+    lines = p.read_text().splitlines()
+    q = tmp_path / "cut.obj"
+    q.write_text("\n".join(lines[:-40]))  # whole facet lines missing, no final line break
+    with pytest.raises(MeshError, match=r"not watertight.*cut\.obj does not end with a line break: it may be trunc"):
+        Body.from_file(q, density=2000.0, rotation_period=3600.0)
+    q.write_text("\n".join(lines[:-40]) + "\n")  # the same holes in a complete-looking file: no such hint
+    with pytest.raises(MeshError, match="not watertight") as info:
+        Body.from_file(q, density=2000.0, rotation_period=3600.0)
+    assert "truncated" not in str(info.value)
+
+
+def test_obj_statements_and_index_forms(tmp_path):
+    box = trimesh.creation.box(extents=(2.0, 4.0, 6.0))
+    v, f = box.vertices, box.faces
+    rows = ["mtllib box.mtl", "o box", *[f"v {x} {y} {z}" for x, y, z in v], "vn 0 0 1", "vt 0.5 0.5",
+            "usemtl rock", "s off"]
+    for k, (i, j, m) in enumerate(f + 1):
+        if k % 3 == 0:
+            rows.append(f"f {i}/1/1 {j}/1/1 {m}/1/1")
+        elif k % 3 == 1:
+            rows.append(f"f {i}//1 {j}//1 {m}//1")
+        else:  # relative indices
+            rows.append(f"f {i - 1 - len(v)} {j - 1 - len(v)} {m - 1 - len(v)}")
+    p = tmp_path / "forms.obj"
+    p.write_text("\n".join(rows) + "\n")
+    rv, rf = read_shape(p)
+    np.testing.assert_array_equal(rv, v)
+    np.testing.assert_array_equal(rf, f)
+    p.write_text("\n".join(rows + ["f 0 1 2"]) + "\n")
+    with pytest.raises(ShapeFormatError, match="OBJ vertex indices start at 1"):
+        read_shape(p)
+    p.write_text("\n".join(rows + ["f 1 2 x"]) + "\n")
+    with pytest.raises(ShapeFormatError, match=r"line \d+: facet line 'f 1 2 x' holds a vertex index that is not"):
+        read_shape(p)
+
+
+@pytest.mark.parametrize("name", ["itokawa/itokawa_gaskell64q_dec1k_m.obj", "itokawa/itokawa_gaskell64q_dec4k_m.obj",
+                                  "itokawa/original_itokawa_low_km.obj", "67p/67p_remesh_19806_m.obj"])
+def test_obj_reader_gives_trimesh_facets_on_real_models(shared_data, name):
+    src = shared_data / name
+    if not src.exists():
+        pytest.skip(f"{src} absent")
+    v, f = read_shape(src)
+    ref = trimesh.load(src, force="mesh", process=False)
+    assert len(f) == len(ref.faces)
+    ours = np.sort(v[f].reshape(len(f), 9), axis=0)  # the same triangles, corner by corner, bit for bit
+    theirs = np.sort(np.asarray(ref.vertices)[ref.faces].reshape(len(f), 9), axis=0)
+    np.testing.assert_array_equal(ours, theirs)
+
+
+def test_metre_file_of_a_small_body_read_as_km_warns(tmp_path):
+    p, ico = _sphere_obj(tmp_path, radius=100.0)  # a 200 m body, in metres
+    with pytest.warns(UserWarning, match=r"largest extent is 200 km with units='km'.*a 200 m body\) pass units='m'"):
+        Body.from_file(p, density=2000.0, rotation_period=3600.0, units="km")
+    like = bodies.itokawa_like(2)  # Eros-sized (34 km) file in km: no warning
+    q = write_shape(tmp_path / "eros_sized_km.obj", like.mesh.vertices / 1000.0 * 34e3 / 535.0, like.mesh.faces)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Body.from_file(q, density=2670.0, rotation_period=18900.0, units="km")

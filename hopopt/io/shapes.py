@@ -2,7 +2,10 @@
 
 Formats read by :func:`read_shape` (and so by :meth:`hopopt.Body.from_file`):
 
-* OBJ, PLY, STL, OFF, GLB/GLTF (by extension): through trimesh.
+* OBJ (by extension): read here, line by line (``v``, ``f`` with ``i``, ``i/t``, ``i//n`` or
+  ``i/t/n`` tokens, polygons fanned into triangles, negative indices relative to the last vertex);
+  other OBJ statements (``vn``, ``vt``, ``o``, ``g``, ``usemtl``, ...) are ignored.
+* PLY, STL, OFF, GLB/GLTF (by extension): through trimesh.
 * PDS "v/f" plate text (``.tab``, ``.txt``, ...): ``v x y z`` lines, then ``f i j k`` lines,
   indices 1-based (0-based files are recognised by a 0 index).
 * PDS numbered plate text (``.tab``, ``.plt``, ``.ver``, ...): a line ``nv`` (or ``nv nf``), ``nv``
@@ -17,6 +20,11 @@ Formats read by :func:`read_shape` (and so by :meth:`hopopt.Body.from_file`):
 
 Files with any other extension are text files whose format is sniffed from the first data lines.
 Units are those of the file; :meth:`hopopt.Body.from_file` converts and checks them.
+
+Text files are decoded as UTF-8, or as Latin-1 when they are not UTF-8 (e.g. an accented name in
+a comment), never by guessing. Malformed content raises :class:`ShapeFormatError` naming the file
+and, for text formats, the line: a vertex line without three numbers, a non-finite (NaN/inf)
+coordinate, a facet with fewer than three indices or an index that is not an integer or out of range.
 """
 
 from __future__ import annotations
@@ -31,7 +39,9 @@ import trimesh
 log = logging.getLogger(__name__)
 
 #: extensions read by trimesh
-TRIMESH_EXTENSIONS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+TRIMESH_EXTENSIONS = (".ply", ".stl", ".off", ".glb", ".gltf")
+#: extensions read by this module's line-by-line OBJ reader
+OBJ_EXTENSIONS = (".obj",)
 
 ACCEPTED_FORMATS = (
     "OBJ/PLY/STL/OFF/GLB (read by trimesh); PDS plate text files (.tab/.txt/.dat/.plt/.ver) with "
@@ -84,8 +94,17 @@ def read_shape(path) -> tuple[np.ndarray, np.ndarray]:
         raise FileNotFoundError(f"shape model {str(path)!r} does not exist")
     ext = path.suffix.lower()
     if ext in TRIMESH_EXTENSIONS:
-        return _read_trimesh(path)
-    lines = _data_lines(path)
+        vertices, faces = _read_trimesh(path)
+        _check_finite(vertices, path, None)
+        return vertices, faces
+    lines, linenos = _data_lines(path)
+    if ext in OBJ_EXTENSIONS:
+        try:
+            return _parse_vf(lines, path, linenos, obj=True)
+        except ShapeFormatError:
+            raise
+        except (ValueError, IndexError) as exc:
+            raise ShapeFormatError(f"{path}: malformed OBJ file ({exc})") from None
     kind = _sniff(lines)
     if kind is None:
         first = lines[0] if lines else "<empty file>"
@@ -95,7 +114,7 @@ def read_shape(path) -> tuple[np.ndarray, np.ndarray]:
     log.debug("%s: reading as %s", path, kind)
     reader = {"vf": _parse_vf, "plate": _parse_plate, "icq": _parse_icq}[kind]
     try:
-        vertices, faces = reader(lines, path)
+        vertices, faces = reader(lines, path, linenos)
     except ShapeFormatError:
         raise
     except (ValueError, IndexError) as exc:
@@ -116,14 +135,42 @@ def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64)
 
 
-def _data_lines(path: Path) -> list[str]:
-    text = path.read_text(errors="replace")
-    out = []
-    for line in text.splitlines():
-        s = line.strip()
-        if s and s[0] not in "#;/":
-            out.append(s)
-    return out
+def _read_text(path: Path) -> str:
+    """The file's text: UTF-8 (a BOM is dropped), else Latin-1 (every byte is a character), never guessed."""
+    raw = path.read_bytes()
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        log.info("%s: not UTF-8 (byte 0x%02x on line %d); reading it as Latin-1", path, raw[exc.start], line)
+        return raw.decode("latin-1")
+
+
+def _data_lines(path: Path) -> tuple[list[str], list[int]]:
+    """Non-empty, non-comment lines (stripped) and their 1-based line numbers in the file."""
+    kept = [(n, s) for n, line in enumerate(_read_text(path).splitlines(), 1)
+            if (s := line.strip()) and s[0] not in "#;/"]
+    return [s for _, s in kept], [n for n, _ in kept]
+
+
+def _token_counts(rows: list[str]) -> np.ndarray:
+    """Number of whitespace-separated tokens of each row (vectorised: ~10 ms for 50k rows)."""
+    buf = np.frombuffer(("\n".join(rows) + "\n").encode("utf-8", "replace"), dtype=np.uint8)
+    space = (buf == 32) | (buf == 9) | (buf == 10) | (buf == 13) | (buf == 11) | (buf == 12)
+    starts = ~space & np.concatenate(([True], space[:-1]))
+    row = np.cumsum(buf == 10) - (buf == 10)  # row index of every byte (a newline belongs to its row)
+    return np.bincount(row[starts], minlength=len(rows))[:len(rows)]
+
+
+def _check_finite(vertices: np.ndarray, path: Path, linenos) -> None:
+    """ShapeFormatError naming the first vertex (and its line) with a NaN or infinite coordinate."""
+    finite = np.isfinite(vertices).all(axis=1)
+    if finite.all():
+        return
+    k = int(np.argmin(finite))
+    where = f", line {linenos[k]}" if linenos is not None else ""
+    raise ShapeFormatError(f"{path}{where}: vertex {k + 1} has non-finite coordinates {vertices[k].tolist()} "
+                           f"({int((~finite).sum())} such vertices); fix or remove them in the shape model")
 
 
 def _is_int(token: str) -> bool:
@@ -165,19 +212,37 @@ def _fromstring(rows: list[str]) -> np.ndarray | None:
         return None
 
 
-def _floats(rows: list[str], ncols: int, what: str, path: Path) -> np.ndarray:
+def _floats(rows: list[str], ncols: int, what: str, path: Path, linenos=None) -> np.ndarray:
+    """(len(rows), ncols) floats from the first ``ncols`` numbers of each row; a row with fewer numbers,
+    a token that is not a number or a non-finite value raises ShapeFormatError naming its line."""
     flat = _fromstring(rows)  # fast path: every row holds exactly ncols numbers
-    if flat is not None and flat.size == len(rows) * ncols and len(rows[0].split()) == ncols:
-        return flat.reshape(-1, ncols)
-    try:
-        a = np.array([r.split()[:ncols] for r in rows], dtype=float)
-    except ValueError:
-        try:  # Fortran exponents (1.0D+02)
-            a = np.array([r.replace("D", "E").replace("d", "e").split()[:ncols] for r in rows], dtype=float)
-        except ValueError as exc:
-            raise ShapeFormatError(f"{path}: {what} lines must hold {ncols} numbers ({exc})") from None
-    if a.ndim != 2 or a.shape[1] != ncols:
-        raise ShapeFormatError(f"{path}: {what} lines must hold {ncols} numbers, got shape {a.shape}")
+    a = None
+    if flat is not None and flat.size == len(rows) * ncols:
+        if (_token_counts(rows) == ncols).all():
+            a = flat.reshape(-1, ncols)
+    if a is None:
+        tokens = [r.split()[:ncols] for r in rows]
+        for k, t in enumerate(tokens):
+            if len(t) < ncols:
+                where = f", line {linenos[k]}" if linenos is not None else f", {what} line {k + 1}"
+                raise ShapeFormatError(f"{path}{where}: {what} line {rows[k]!r} holds {len(t)} of the {ncols} "
+                                       "numbers it needs (is the file truncated?)")
+        try:
+            a = np.array(tokens, dtype=float)
+        except ValueError:
+            try:  # Fortran exponents (1.0D+02)
+                a = np.array([[x.replace("D", "E").replace("d", "e") for x in t] for t in tokens], dtype=float)
+            except ValueError:
+                for k, t in enumerate(tokens):
+                    try:
+                        [float(x.replace("D", "E").replace("d", "e")) for x in t]
+                    except ValueError:
+                        where = f", line {linenos[k]}" if linenos is not None else f", {what} line {k + 1}"
+                        raise ShapeFormatError(f"{path}{where}: {what} line {rows[k]!r} does not hold {ncols} "
+                                               "numbers") from None
+                raise  # pragma: no cover - one row must have failed
+    if what.endswith("vertex"):
+        _check_finite(a, path, linenos)
     return a
 
 
@@ -199,27 +264,61 @@ def _check_indices(faces: np.ndarray, nv: int, path: Path) -> np.ndarray:
     return faces
 
 
-def _parse_vf(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
-    vrows = [s[1:] for s in lines if s[0] in "vV" and s[1:2].isspace()]
-    frows = [s[1:] for s in lines if s[0] in "fF" and s[1:2].isspace()]
+def _parse_vf(lines: list[str], path: Path, linenos=None, obj: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    if linenos is None:
+        linenos = list(range(1, len(lines) + 1))
+    vsel = [k for k, s in enumerate(lines) if s[0] in "vV" and s[1:2].isspace()]
+    fsel = [k for k, s in enumerate(lines) if s[0] in "fF" and s[1:2].isspace()]
+    vrows = [lines[k][1:] for k in vsel]
+    frows = [lines[k][1:] for k in fsel]
+    vlines = [linenos[k] for k in vsel]
+    flines = [linenos[k] for k in fsel]
     if not vrows:
-        raise ShapeFormatError(f"{path}: no 'v x y z' lines")
-    vertices = _floats(vrows, 3, "vertex", path)
+        raise ShapeFormatError(f"{path}: no 'v x y z' vertex lines, so not a readable shape model. "
+                               f"Accepted formats: {ACCEPTED_FORMATS}")
+    vertices = _floats(vrows, 3, "vertex", path, vlines)
+    if not frows:
+        raise ShapeFormatError(f"{path}: no 'f i j k' facet lines after the {len(vrows)} vertices (is the file "
+                               "truncated?)")
     faces = None
-    flat = _fromstring(frows) if frows and "/" not in frows[0] else None
-    if flat is not None:
-        if flat.size == 3 * len(frows) and len(frows[0].split()) == 3 and np.all(flat == np.round(flat)):
+    flat = _fromstring(frows) if "/" not in frows[0] else None
+    if flat is not None and flat.size == 3 * len(frows) and np.all(flat == np.round(flat)) and flat.min() >= 0:
+        if (_token_counts(frows) == 3).all():
             faces = flat.astype(np.int64).reshape(-1, 3)
-    if faces is None:  # polygons, 'f i/t/n' tokens or ragged lines
-        faces = _triangulate([[int(t.split("/")[0]) for t in r.split()] for r in frows])
-    if len(faces) and faces.min() > 0:
-        faces = faces - 1  # 1-based (the PDS and OBJ convention)
-    else:
-        log.info("%s: a facet index is 0; reading the file as 0-based", path)
+    zero_based = False
+    if faces is None:  # polygons, 'f i/t/n' tokens, negative (relative) indices or malformed lines
+        polys = []
+        nverts_before = np.searchsorted(np.asarray(vlines), np.asarray(flines)) if obj else None
+        for k, r in enumerate(frows):
+            toks = r.split()
+            if len(toks) < 3:
+                raise ShapeFormatError(f"{path}, line {flines[k]}: facet line 'f{r}' has {len(toks)} vertex "
+                                       "indices, a facet needs at least 3 (is the file truncated?)")
+            try:
+                idx = [int(t.split("/")[0]) for t in toks]
+            except ValueError:
+                raise ShapeFormatError(f"{path}, line {flines[k]}: facet line 'f{r}' holds a vertex index that is "
+                                       "not an integer") from None
+            if obj:  # OBJ: 1-based, negative = relative to the vertices defined so far
+                nb = int(nverts_before[k])
+                if any(i == 0 for i in idx):
+                    raise ShapeFormatError(f"{path}, line {flines[k]}: OBJ vertex indices start at 1 (negative: "
+                                           f"relative), got 0 in 'f{r}'")
+                idx = [i - 1 if i > 0 else nb + i for i in idx]
+            polys.append(idx)
+        faces = _triangulate(polys)
+        zero_based = obj
+    if not zero_based:
+        if len(faces) and faces.min() > 0:
+            faces = faces - 1  # 1-based (the PDS and OBJ convention)
+        elif obj:
+            raise ShapeFormatError(f"{path}: OBJ vertex indices start at 1, this file has a 0 index")
+        else:
+            log.info("%s: a facet index is 0; reading the file as 0-based", path)
     return vertices, _check_indices(faces, len(vertices), path)
 
 
-def _parse_plate(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
+def _parse_plate(lines: list[str], path: Path, linenos=None) -> tuple[np.ndarray, np.ndarray]:
     head = lines[0].split()
     nv = int(head[0])
     vrows = lines[1:1 + nv]
@@ -238,7 +337,8 @@ def _parse_plate(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
     if len(frows) < nf:
         raise ShapeFormatError(f"{path}: the file announces {nf} plates but holds {len(frows)} plate lines")
     ncols_v = len(vrows[0].split())
-    v = _floats(vrows, ncols_v, "vertex", path)
+    v = _floats(vrows, ncols_v, "plate vertex", path, None if linenos is None else linenos[1:1 + nv])
+    _check_finite(v, path, None if linenos is None else linenos[1:1 + nv])
     if ncols_v == 4:
         ids, vertices = v[:, 0].astype(np.int64), v[:, 1:]
     elif ncols_v == 3:
@@ -347,7 +447,7 @@ def icq_to_mesh(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces.astype(np.int64)
 
 
-def _parse_icq(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
+def _parse_icq(lines: list[str], path: Path, linenos=None) -> tuple[np.ndarray, np.ndarray]:
     q = int(lines[0].split()[0])
     if q < 1:
         raise ShapeFormatError(f"{path}: ICQ resolution Q must be >= 1, got {q}")
@@ -357,7 +457,7 @@ def _parse_icq(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
     if len(rows) != need:
         raise ShapeFormatError(f"{path}: an ICQ file with Q={q} holds 6*(Q+1)^2 = {need} vertex lines, "
                                f"this one {len(rows)}")
-    grid = _floats(rows, 3, "ICQ vertex", path).reshape(6, n, n, 3)
+    grid = _floats(rows, 3, "ICQ vertex", path, None if linenos is None else linenos[1:]).reshape(6, n, n, 3)
     return icq_to_mesh(grid)
 
 
