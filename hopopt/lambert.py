@@ -424,10 +424,11 @@ def _solve_checked(r1, r2, tof, mu, revs, low_path, maxiter, rtol, nref, mode):
         c = math.dist(r1, r2)
         s = 0.5 * (math.hypot(*r1) + math.hypot(*r2) + c)
         natural = math.sqrt(s * s * s / mu) if s < 1e100 else math.inf
+        log.debug("lambert: %s: %r for tof=%r", type(exc).__name__, exc, tof)
         raise LambertError(
-            f"tof={tof!r} s cannot be solved in double precision for this geometry ({type(exc).__name__}: {exc}); "
-            f"use a tof within ~1e-20 to 1e12 times the natural time sqrt(s^3 / mu) = {natural:.4g} s "
-            f"(s = {s:.4g} m semi-perimeter, mu = {mu!r} m^3/s^2)") from None
+            f"tof={tof!r} s cannot be solved in double precision for this geometry; use a tof between ~1e-30 and "
+            f"~1e10 times the natural time sqrt(s^3 / mu) = {natural:.4g} s (s = {s:.4g} m semi-perimeter, "
+            f"mu = {mu!r} m^3/s^2)") from None
 
 
 def _check_common(tof, mu, revs, maxiter, rtol):

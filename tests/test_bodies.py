@@ -128,8 +128,14 @@ def test_sphere_volume_matches_known_icosphere_deficit():
 
 def test_body_derived_quantities():
     b = bodies.sphere(100.0, 3, density=2000.0, rotation_period=3600.0)
-    assert b.mass == pytest.approx(2000.0 * b.volume, rel=1e-15)
-    assert b.gm == pytest.approx(G * 2000.0 * b.volume, rel=1e-15)
+    # volume by the divergence theorem, independently of trimesh (mass = density * volume would be the definition)
+    tri = b.mesh.vertices[b.mesh.faces]
+    volume = float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0
+    assert 0.99 < volume / (4 / 3 * math.pi * 100.0**3) < 1.0  # an inscribed polyhedron
+    assert b.volume == pytest.approx(volume, rel=1e-12)
+    assert b.mass == pytest.approx(2000.0 * volume, rel=1e-12)
+    assert b.gm == pytest.approx(6.6743e-11 * 2000.0 * volume, rel=1e-12)  # CODATA 2018 G, not hopopt's constant
+    assert G == 6.6743e-11
     np.testing.assert_allclose(b.omega, [0.0, 0.0, 2 * math.pi / 3600.0], rtol=1e-15)
     assert b.radius == pytest.approx(100.0, rel=1e-12)
     still = bodies.sphere(100.0, 2)

@@ -563,7 +563,7 @@ def test_very_long_flight_times_satisfy_keplers_equation(r2, tof):
 def test_flight_times_beyond_double_precision_give_a_clear_error(tof, revs):
     with pytest.raises(LambertError, match=r"tof|no solution with revs") as info:
         lambert([100.0, 0.0, 0.0], [0.0, 100.0, 0.0], tof, MU_SMALL, revs=revs)
-    assert "math domain" not in str(info.value) or "tof=" in str(info.value)
+    assert f"tof={tof!r} s" in str(info.value) and "math domain" not in str(info.value)
 
 
 @pytest.mark.parametrize("tof", [1e-6, 3e7])

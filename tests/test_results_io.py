@@ -60,7 +60,7 @@ def assert_same(a, b, path="result"):
     elif isinstance(a, float):
         assert np.float64(a).tobytes() == np.float64(b).tobytes(), f"{path}: {a!r} != {b!r}"
     elif isinstance(a, complex):
-        assert (a.real, a.imag) == (b.real, b.imag) or np.isnan([a.real, a.imag]).any()
+        assert np.array([a.real, a.imag]).tobytes() == np.array([b.real, b.imag]).tobytes(), f"{path}: {a!r} != {b!r}"
     else:
         assert a == b, f"{path}: {a!r} != {b!r}"
 
