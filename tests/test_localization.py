@@ -287,7 +287,7 @@ def test_lidar_drops_misses_and_validates():
         Lidar(fov_h=360.0)
     with pytest.raises(ValueError, match="range_noise"):
         Lidar(range_noise=-1)
-    with pytest.raises(ValueError, match="position must be a finite"):
+    with pytest.raises(ValueError, match=r"position must be finite \[m\], got \[0.0, nan, 1.0\]"):
         lidar.scan(body, [0.0, np.nan, 1.0])
     with pytest.raises(ValueError, match="proper rotation"):
         lidar.scan(body, [0.0, 0.0, 120.0], 2 * np.eye(3))

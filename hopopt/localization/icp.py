@@ -61,7 +61,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .._validate import as_points, positive
+from .._validate import (
+    as_points,
+    choice,
+    in_range,
+    nonnegative,
+    nonnegative_int,
+    optional,
+    positive,
+    positive_int,
+    probability,
+    real,
+)
 
 log = logging.getLogger(__name__)
 
@@ -275,9 +286,18 @@ def _check_cloud(points, name: str) -> np.ndarray:
 
 
 def _check_transform(T) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
+    if isinstance(T, (str, bytes)):
+        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got the string {T!r}; pass a (4, 4) "
+                         "array, e.g. to_transform(R, t)")
+    try:
+        T = np.array(T, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got {type(T).__name__}; pass a (4, 4) "
+                         "array, e.g. to_transform(R, t)") from None
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got shape {T.shape}")
+        what = f"shape {T.shape}" if T.shape != (4, 4) else "non-finite entries"
+        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got {what}; pass a (4, 4) array, "
+                         "e.g. to_transform(R, t)")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or \
             not np.allclose(T[3], (0, 0, 0, 1)):
@@ -595,18 +615,19 @@ def icp(source, target, *, method: str = DEFAULT_METHOD, init=None, max_iteratio
     (True, True)
     """
     t_start = time.perf_counter()
-    if method not in METHODS:
-        raise ValueError(f"method={method!r}: use one of {METHODS}")
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel={kernel!r}: use one of {KERNELS}")
-    max_iterations = int(max_iterations)
-    if max_iterations < 1:
-        raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
+    method = choice(method, "method", METHODS)
+    kernel = choice(kernel, "kernel", KERNELS)
+    max_iterations = positive_int(max_iterations, "max_iterations")
     tolerance = positive(tolerance, "tolerance", "m or rad")
-    if not (0 < gate_shrink <= 1):
-        raise ValueError(f"gate_shrink must be in (0, 1], got {gate_shrink!r}")
-    degeneracy_threshold = float(degeneracy_threshold)
-    if not (np.isfinite(degeneracy_threshold) and 0 <= degeneracy_threshold < 1):
+    relative_tolerance = nonnegative(relative_tolerance, "relative_tolerance")
+    gate_shrink = in_range(gate_shrink, "gate_shrink", 0.0, 1.0, low_open=True)
+    gate_settle = positive(gate_settle, "gate_settle")
+    kernel_scale = optional(positive, kernel_scale, "kernel_scale", "m")
+    min_fitness = probability(min_fitness, "min_fitness")
+    min_correspondences = nonnegative_int(min_correspondences, "min_correspondences")
+    gicp_epsilon = positive(gicp_epsilon, "gicp_epsilon")
+    degeneracy_threshold = real(degeneracy_threshold, "degeneracy_threshold")
+    if not 0 <= degeneracy_threshold < 1:
         raise ValueError(f"degeneracy_threshold must be in [0, 1) (an eigenvalue of a matrix of trace ~1), "
                          f"got {degeneracy_threshold!r}")
     tgt = target if isinstance(target, PreparedCloud) else PreparedCloud(target, voxel_size, normal_radius, "target")

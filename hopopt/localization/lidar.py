@@ -13,7 +13,8 @@ import logging
 import numpy as np
 import trimesh
 
-from .._validate import positive
+from .._validate import nonnegative, positive, real, vector3
+from .._validate import seed as _seed
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +40,25 @@ def _intersector(mesh: trimesh.Trimesh):
         from trimesh.ray.ray_triangle import RayMeshIntersector
 
         return RayMeshIntersector(mesh)
+
+
+def _resolution(value) -> np.ndarray:
+    """``resolution`` as a (2,) float array [rad] of positive steps: one number (both axes) or two."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"resolution must be one or two angular steps [rad], got the string {value!r}; pass "
+                         "floats in radians (Lidar.from_deg takes degrees)")
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"resolution must be one or two angular steps [rad], got {type(value).__name__} "
+                         f"{value!r}") from None
+    if a.shape not in ((), (2,)):
+        raise ValueError(f"resolution must be one number or (azimuth step, elevation step) [rad], got shape "
+                         f"{a.shape}")
+    res = np.broadcast_to(a, (2,)).copy()
+    for v, nm in zip(res, ("resolution[0] (azimuth)", "resolution[1] (elevation)"), strict=True):
+        positive(v, nm, "rad")
+    return res
 
 
 class Lidar:
@@ -87,21 +107,16 @@ class Lidar:
         self.fov_v = positive(fov_v, "fov_v", "rad")
         if self.fov_v > np.pi:
             raise ValueError(f"fov_v must be <= pi rad, got {fov_v!r}; pass radians (Lidar.from_deg takes degrees)")
-        res = np.broadcast_to(np.asarray(resolution, dtype=float), (2,)).copy()
-        for v, nm in zip(res, ("resolution[0] (azimuth)", "resolution[1] (elevation)"), strict=True):
-            positive(v, nm, "rad")
-        self.resolution = res
+        self.resolution = _resolution(resolution)
         self.max_range = positive(max_range, "max_range", "m")
-        self.min_range = float(min_range)
-        if not (0 <= self.min_range < self.max_range):
+        self.min_range = nonnegative(min_range, "min_range", "m")
+        if self.min_range >= self.max_range:
             raise ValueError(f"min_range must be in [0, max_range={self.max_range}) [m], got {min_range!r}")
-        self.range_noise = float(range_noise)
-        if not np.isfinite(self.range_noise) or self.range_noise < 0:
-            raise ValueError(f"range_noise must be a finite standard deviation >= 0 [m], got {range_noise!r}")
-        self.elevation = float(elevation)
+        self.range_noise = nonnegative(range_noise, "range_noise", "m")
+        self.elevation = real(elevation, "elevation", "rad")
         if abs(self.elevation) + self.fov_v / 2 > np.pi / 2 + 1e-12:
             raise ValueError(f"elevation {elevation!r} rad +- fov_v/2 leaves [-pi/2, pi/2]; reduce one of them")
-        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.rng = _seed(seed)
         nh, nv = self._grid_size()
         if isinstance(max_beams, bool) or not isinstance(max_beams, (int, np.integer)) or max_beams < 1:
             raise ValueError(f"max_beams must be a positive integer, got {max_beams!r}")
@@ -174,9 +189,7 @@ class Lidar:
         if not isinstance(mesh, trimesh.Trimesh):
             raise ValueError("body_or_mesh must be a hopopt.Body or trimesh.Trimesh, "
                              f"got {type(body_or_mesh).__name__}")
-        p = np.asarray(position, dtype=float)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"position must be a finite (3,) vector [m], got {np.asarray(position).tolist()!r}")
+        p = vector3(position, "position")
         R = np.eye(3) if R_sensor_to_body is None else np.asarray(R_sensor_to_body, dtype=float)
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise ValueError("R_sensor_to_body must be a (3, 3) proper rotation matrix (R.T R = I, det +1)")

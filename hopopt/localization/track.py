@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_points, positive
+from .._validate import choice, nonnegative, optional, positive, positive_int, probability, vector3
+from .._validate import seed as _seed
 from .icp import DEFAULT_METHOD, PreparedCloud, icp, rotation_angle, so3_exp, to_transform
 from .lidar import Lidar
 
@@ -288,31 +289,36 @@ def track_hop(body, hop, rate_hz: float = 0.5, lidar: Lidar | None = None, attit
     """
     t_start = time.perf_counter()
     rate_hz = positive(rate_hz, "rate_hz", "Hz")
-    if prior not in ("planned", "none"):
-        raise ValueError(f"prior={prior!r}: use 'planned' or 'none'")
-    keyframe_distance = float(keyframe_distance)
-    if not keyframe_distance >= 0:
-        raise ValueError(f"keyframe_distance must be >= 0 [m], got {keyframe_distance!r}")
-    local_map = int(local_map)
-    if local_map < 1:
-        raise ValueError(f"local_map must be >= 1 (number of recent scans in the map), got {local_map}")
+    prior = choice(prior, "prior", ("planned", "none"))
+    voxel_size = positive(voxel_size, "voxel_size", "m")
+    keyframe_distance = nonnegative(keyframe_distance, "keyframe_distance", "m")
+    keyframe_angle = nonnegative(keyframe_angle, "keyframe_angle", "rad")
+    keyframe_fitness = probability(keyframe_fitness, "keyframe_fitness")
+    max_rotation_deviation = nonnegative(max_rotation_deviation, "max_rotation_deviation", "rad")
+    local_map = positive_int(local_map, "local_map")
     for a in ("r0", "v0", "tof"):
         if not hasattr(hop, a):
-            raise ValueError(f"hop must have r0, v0 and tof (a hopopt.HopResult); it has no {a!r}")
-    (r0,), _ = as_points(hop.r0, "hop.r0")
-    (v0,), _ = as_points(hop.v0, "hop.v0")
+            raise ValueError(f"hop must have r0, v0 and tof (a hopopt.HopResult); this "
+                             f"{type(hop).__name__} has no {a!r}")
+    r0 = vector3(hop.r0, "hop.r0", "m")
+    v0 = vector3(hop.v0, "hop.v0", "m/s")
     tof = positive(hop.tof, "hop.tof", "s")
     T = positive(duration, "duration", "s") if duration is not None else tof
-    rng = np.random.default_rng(seed)
+    rng = _seed(seed)
+    if lidar is not None and not isinstance(lidar, Lidar):
+        raise ValueError(f"lidar must be a hopopt.localization.Lidar or None, got {type(lidar).__name__}")
     lidar = lidar if lidar is not None else Lidar(seed=rng.integers(2**63))
     launch_error = launch_error if launch_error is not None else LaunchError()
     terrain = terrain if terrain is not None else body
-    offset = np.asarray(sensor_offset, dtype=float).reshape(3)
+    offset = vector3(sensor_offset, "sensor_offset", "m")
+    if icp_options is not None and not isinstance(icp_options, dict):
+        raise ValueError(f"icp_options must be a dict of icp() keyword arguments or None, got "
+                         f"{type(icp_options).__name__}")
     opts = {"max_correspondence_distance": 2.0, "voxel_size": voxel_size}
     opts.update(icp_options or {})
     opts.pop("init", None)
     opts.pop("method", None)
-    vox = opts.pop("voxel_size")
+    vox = optional(positive, opts.pop("voxel_size"), "icp_options['voxel_size']", "m")
 
     if attitude is None:
         R_fixed = surface_frame(body.surface_normal(r0))
