@@ -96,6 +96,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ._validate import as_points, positive
+from ._validate import seed as _seed
 
 log = logging.getLogger(__name__)
 
@@ -656,7 +657,7 @@ def random_layout(body, n_rovers: int, comm_range: float, min_degree: int, *, pa
     ValueError
         When no such layout was found.
     """
-    rng = np.random.default_rng(seed)
+    rng = _seed(seed)
     radius = comm_range if patch_radius is None else positive(patch_radius, "patch_radius", "m")
     area = float(body.mesh.area)
     for _ in range(MAX_LAYOUT_DRAWS):
@@ -789,6 +790,7 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
     max_backtracks = _check_int(max_backtracks, "max_backtracks", 0)
     max_links = _check_int(max_links, "max_links", 1)
     max_coverage_cells = _check_int(max_coverage_cells, "max_coverage_cells", 1)
+    rng = _seed(seed)  # validated before any work; the layout draws from it
     comm_range = positive(comm_range, "comm_range", "m")
     max_hop = positive(max_hop, "max_hop", "m")
     sensing_range = comm_range / 2.0 if sensing_range is None else positive(sensing_range, "sensing_range", "m")
@@ -814,7 +816,7 @@ def deploy(body, n_rovers: int = 15, *, comm_range: float = 100.0, sensing_range
 
     # ------------------------------------------------------------ initial layout
     if initial is None:
-        p = random_layout(body, n_rovers, comm_range, min_degree, patch_radius=patch_radius, seed=seed,
+        p = random_layout(body, n_rovers, comm_range, min_degree, patch_radius=patch_radius, seed=rng,
                           line_of_sight=line_of_sight, antenna_height=antenna_height, connected=keep_connected,
                           max_links=max_links)
     else:
