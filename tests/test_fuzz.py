@@ -50,11 +50,9 @@ FUZZ = settings(max_examples=12, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                        HealthCheck.filter_too_much])
 
-XFAIL_LOC = "issue 15 class {}: fixed on branch rel-loc"
 XFAIL_IO = "issue 15 class {}: fixed on branch rel-io"
 
 
-VALIDATION_LOC = "issue 15 class 4 in a module owned by rel-loc (localization/swarm): not validated on this branch"
 VALIDATION_IO = "issue 15 class 4 in a module owned by rel-io (lambert/campaigns/io): not validated on this branch"
 
 
@@ -475,8 +473,7 @@ LIDAR_ARGS = {"fov_h": bad_positive(), "fov_v": bad_positive(), "max_range": bad
               "resolution": st.sampled_from([NAN, -0.1, 0.0, 1e-6, "fine", [0.1], [0.1, NAN]])}
 
 
-@pytest.mark.parametrize("arg", _params(LIDAR_ARGS, {"resolution": XFAIL_LOC.format(5), "min_range": VALIDATION_LOC,
-                                                     "range_noise": VALIDATION_LOC}))
+@pytest.mark.parametrize("arg", sorted(LIDAR_ARGS))
 def test_lidar_bad_argument(arg):
     from hopopt.localization.lidar import Lidar
 
@@ -487,7 +484,6 @@ def test_lidar_bad_argument(arg):
     run()
 
 
-@pytest.mark.xfail(reason=VALIDATION_LOC, strict=False)
 @FUZZ
 @given(bad=bad_points())
 def test_lidar_scan_bad_position(ball_exact, bad):
@@ -508,8 +504,7 @@ ICP_ARGS = {"method": bad_choice(("point_to_point", "point_to_plane", "gicp")), 
             "voxel_size": bad_positive(True), "kernel": bad_choice(("cauchy", "huber", "none", "l2"))}
 
 
-@pytest.mark.parametrize("arg", _params(ICP_ARGS, {"init": VALIDATION_LOC, "max_iterations": VALIDATION_LOC,
-                                                   "min_fitness": VALIDATION_LOC}))
+@pytest.mark.parametrize("arg", sorted(ICP_ARGS))
 def test_icp_bad_argument(clouds, arg):
     from hopopt.localization.icp import icp
 
@@ -530,12 +525,12 @@ def test_icp_bad_clouds(clouds, which, bad):
     rejects(lambda: icp(*args), which)
 
 
-@pytest.mark.parametrize("arg", _params(["rate_hz", "voxel_size", "keyframe_distance", "hop"], {
-    "voxel_size": VALIDATION_LOC, "keyframe_distance": VALIDATION_LOC, "hop": VALIDATION_LOC}))
+@pytest.mark.parametrize("arg", ["hop", "keyframe_distance", "rate_hz", "voxel_size"])
 def test_track_hop_bad_argument(ball_exact, arg):
     from hopopt.localization.track import track_hop
 
-    strat = {"rate_hz": bad_positive(), "voxel_size": bad_positive(), "keyframe_distance": bad_positive(),
+    # keyframe_distance=0 is documented (every scan onto the previous one, the paper's scheme): only < 0 is bad
+    strat = {"rate_hz": bad_positive(), "voxel_size": bad_positive(), "keyframe_distance": bad_nonneg(),
              "hop": st.sampled_from([None, 3.0, SimpleNamespace(r0=[NAN, 0, 100.0], v0=[0, 0, 0.1], tof=10.0),
                                      SimpleNamespace(r0=[[0, 0, 100.0], [0, 0, 100.0]], v0=[0, 0, 0.1], tof=10.0),
                                      SimpleNamespace(r0=[0, 0, 100.0], v0=[0, 0, 0.1], tof=-1.0)])}[arg]
@@ -556,7 +551,7 @@ SWARM_ARGS = {"n_rovers": bad_int(2), "comm_range": bad_positive(), "max_hop": b
               "antenna_height": bad_positive(), "coverage_resolution": bad_positive(True)}
 
 
-@pytest.mark.parametrize("arg", _params(SWARM_ARGS, {"seed": VALIDATION_LOC}))
+@pytest.mark.parametrize("arg", sorted(SWARM_ARGS))
 def test_deploy_bad_argument(ball_exact, arg):
     from hopopt.swarm import deploy
 
@@ -569,12 +564,11 @@ def test_deploy_bad_argument(ball_exact, arg):
     run()
 
 
-@pytest.mark.xfail(reason=XFAIL_LOC.format(5), strict=False)
 def test_deploy_tiny_comm_range_is_bounded(ball_exact):
     """Before: comm_range=1 raised MemoryError in the coverage grid."""
     from hopopt.swarm import deploy
 
-    r = honest(lambda: deploy(ball_exact, 6, comm_range=1.0, max_hop=0.5, min_degree=0, iterations=1, seed=0))
+    r = honest(lambda: deploy(ball_exact, 6, comm_range=1.0, max_hop=0.5, min_degree=1, iterations=1, seed=0))
     assert r.positions.shape[1:] == (6, 3)
 
 
