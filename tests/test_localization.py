@@ -445,8 +445,8 @@ def figure3_hop(itokawa_1k):
 
 
 @pytest.mark.slow
-def test_figure3_scenario_error_below_1m(itokawa_1k, itokawa_4k, figure3_hop):
-    """Figure 3: one ~110 m hop, scans of the 4k mesh, default objective; error < 1 m (target < 0.3 m).
+def test_figure3_scenario_error_below_30cm(itokawa_1k, itokawa_4k, figure3_hop):
+    """Figure 3: one ~110 m hop, scans of the 4k mesh, default objective; error < 0.3 m (the paper's 1 m with margin).
 
     The scan rate is 0.05 Hz instead of the paper's 0.5 Hz to keep the test fast (114 scans); the
     example ``examples/fig3_icp_localization.py`` runs 0.5 Hz.
@@ -460,7 +460,6 @@ def test_figure3_scenario_error_below_1m(itokawa_1k, itokawa_4k, figure3_hop):
     assert plan_dev.max() > 2.0
     assert res.distance > 100.0
     assert res.success, res.message
-    assert res.max_error < 1.0
     assert res.max_error < 0.3
     assert res.max_error < 0.2 * plan_dev.max()  # far better than flying the plan blind
 

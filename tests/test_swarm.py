@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-import hopopt
 from hopopt import bodies
 from hopopt.swarm import CoverageGrid, deploy, link_graph, random_layout, virtual_forces
 
@@ -346,11 +345,6 @@ def test_random_layout_impossible_is_reported(sphere):
 
 # ---------------------------------------------------------------------- hops
 def test_execute_hops_small_case(sphere):
-    if not hasattr(hopopt, "solve_hop"):
-        try:
-            from hopopt.hop import solve_hop  # noqa: F401  (deploy falls back to it)
-        except ImportError:
-            pytest.skip("hopopt.solve_hop not available (lead's hop module missing); hop execution untested")
     res = deploy(sphere, 4, comm_range=70.0, max_hop=15.0, min_degree=2, iterations=2, seed=1,
                  execute_hops=True)
     assert res.hops is not None and len(res.hops) == 2
@@ -386,11 +380,6 @@ def test_execute_hops_small_case(sphere):
 
 def test_inadmissible_hops_are_skipped_with_reason(sphere):
     """A 5 s transfer time needs launch speeds far above escape: every move is skipped and says why."""
-    if not hasattr(hopopt, "solve_hop"):
-        try:
-            from hopopt.hop import solve_hop  # noqa: F401
-        except ImportError:
-            pytest.skip("hopopt.solve_hop not available (lead's hop module missing); hop execution untested")
     res = deploy(sphere, 4, comm_range=70.0, max_hop=15.0, min_degree=2, iterations=1, seed=1,
                  execute_hops=True, hop_tof=5.0)
     tried = res.hops[0]
