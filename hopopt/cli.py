@@ -434,6 +434,18 @@ def plan(body: str = BodyArg,
 
 
 # ------------------------------------------------------------------ swarm
+def _swarm_failure(r, min_degree: int) -> str:
+    """The reason a swarm result failed, from its degree and connectivity histories (then its message)."""
+    why = []
+    short = int(np.sum(np.asarray(r.degree[-1]) < min_degree))
+    if short:
+        why.append(f"{short} rover(s) have fewer than --min-degree={min_degree} links")
+    n_comp = int(r.components[-1])
+    if n_comp > 1:
+        why.append(f"the link graph split into {n_comp} components, so some rovers cannot relay to the others")
+    return "swarm not deployed: " + ("; ".join(why) if why else "see the result") + f" ({r.message})"
+
+
 @app.command()
 def swarm(body: str = BodyArg,
           n_rovers: int = typer.Option(15, "-n", "--rovers", help="Number of rovers."),
@@ -474,7 +486,7 @@ def swarm(body: str = BodyArg,
             for f in files:
                 typer.echo(f"  wrote {f}")
         if not r.success:
-            raise CLIError(f"swarm did not reach its degree target: {r.message}")
+            raise CLIError(_swarm_failure(r, min_degree))
 
     _run(go)
 

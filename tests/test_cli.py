@@ -208,6 +208,35 @@ def test_swarm_json(tmp_path):
     assert (tmp_path / "swarm.png").exists()
 
 
+@pytest.mark.parametrize("split, short", [(True, False), (False, True), (True, True)])
+def test_swarm_failure_names_the_real_reason(monkeypatch, split, short):
+    """A split network is reported as a split, not as a missed degree target (and vice versa)."""
+    import dataclasses
+
+    import hopopt.swarm as sw
+
+    real = sw.deploy
+
+    def failing(*args, **kw):
+        r = real(*args, **kw)
+        comps, deg = r.components.copy(), r.degree.copy()
+        if split:
+            comps[-1] = 3
+        if short:
+            deg[-1, 0] = 0
+        return dataclasses.replace(r, components=comps, degree=deg, success=False, message="stand-in failure")
+
+    monkeypatch.setattr(sw, "deploy", failing)
+    res = run("swarm", "sphere", "-n", 4, "--iterations", 1, "--comm-range", 70, "--max-hop", 15, "--seed", 1)
+    frags = ["swarm not deployed", "stand-in failure"]
+    frags += ["split into 3 components"] if split else []
+    frags += ["1 rover(s) have fewer than --min-degree=2 links"] if short else []
+    assert_fails(res, *frags)
+    err = res.stderr.strip().splitlines()[-1]
+    assert ("split" in err) == split and ("fewer than" in err) == short, err
+    assert "degree target" not in err
+
+
 def test_swarm_bad_input():
     assert_fails(run("swarm", "nowhere"), "unknown body")
     assert_fails(run("swarm", "sphere", "-n", 1), "n_rovers")
