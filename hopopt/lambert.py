@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from . import _validate
+
 __all__ = ["COLLINEAR_SIN", "LambertError", "hop_guess", "lambert"]
 
 log = logging.getLogger(__name__)
@@ -79,13 +81,11 @@ def _vec3(a, name: str, unit: str) -> tuple[float, float, float]:
 
 
 def _positive(value, name: str, unit: str) -> float:
+    """The shared positive-number check (strings, booleans, NaN, inf and <= 0 rejected) as a LambertError."""
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise LambertError(f"{name} must be a positive number [{unit}], got {value!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise LambertError(f"{name} must be finite and > 0 [{unit}], got {value!r}")
-    return v
+        return _validate.positive(value, name, unit)
+    except ValueError as exc:
+        raise LambertError(str(exc)) from None
 
 
 # --------------------------------------------------------------------------------------------------
@@ -448,8 +448,11 @@ def _check_common(tof, mu, revs, maxiter, rtol):
         maxiter = int(maxiter)
     if maxiter < 1:
         raise LambertError(f"maxiter must be an integer >= 1, got {maxiter!r}")
-    if type(rtol) is not float or not 0.0 < rtol < math.inf:
-        rtol = _positive(rtol, "rtol", "1")
+    if type(rtol) is not float or not 0.0 < rtol <= 0.1:
+        try:
+            rtol = _validate.rtol(rtol)
+        except ValueError as exc:
+            raise LambertError(str(exc)) from None
     return tof, mu, revs, maxiter, rtol
 
 
@@ -483,7 +486,7 @@ def lambert(r1, r2, tof, mu, *, prograde=True, revs=0, low_path=True, maxiter=35
     maxiter : int
         Maximum Householder iterations.
     rtol : float
-        Convergence when the step in ``x`` is below ``rtol * max(1, |x|)``.
+        Convergence when the step in ``x`` is below ``rtol * max(1, |x|)``; in (0, 0.1].
     normal : (3,) float or None
         Reference direction for ``prograde`` (default +z). When r1 and r2 are (anti)parallel
         (sin(angle) < ``COLLINEAR_SIN`` = 1e-10) it also fixes the transfer plane: the plane through

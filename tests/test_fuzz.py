@@ -434,8 +434,7 @@ LAMBERT_ARGS = {
 }
 
 
-@pytest.mark.parametrize("arg", _params(LAMBERT_ARGS, {"mu": VALIDATION_IO, "tof": VALIDATION_IO,
-                                                       "rtol": VALIDATION_IO}))
+@pytest.mark.parametrize("arg", sorted(LAMBERT_ARGS))
 def test_lambert_bad_argument(arg):
     @FUZZ
     @given(bad=LAMBERT_ARGS[arg])
@@ -444,7 +443,6 @@ def test_lambert_bad_argument(arg):
     run()
 
 
-@pytest.mark.xfail(reason=XFAIL_IO.format(9), strict=False)
 @FUZZ
 @given(tof=st.one_of(st.floats(1e-12, 1e-6), st.floats(3e7, 1e12)))
 def test_lambert_extreme_tof_is_a_clear_error_or_a_sane_answer(tof):
