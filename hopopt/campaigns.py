@@ -56,6 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _validate
 from ._validate import as_points, positive
 
 log = logging.getLogger(__name__)
@@ -521,9 +522,13 @@ def plot_reachability(result: ReachabilityResult, body, *, ax=None, path=None, c
 
 def _tof_grid(tof_grid) -> np.ndarray:
     try:
-        g = np.asarray(tof_grid, dtype=float).ravel()
+        a = np.asarray(tof_grid)
     except (TypeError, ValueError):
-        raise ValueError(f"tof_grid must be a sequence of flight times [s], got {tof_grid!r}") from None
+        a = np.asarray(None)
+    if a.dtype.kind not in "iuf" or a.ndim > 1:
+        raise ValueError(f"tof_grid must be a 1-D sequence of flight times [s], got {_validate._describe(tof_grid)}"
+                         f"{f' (shape {a.shape})' if a.dtype.kind in 'iuf' else ''}; e.g. np.linspace(600, 3600, 6)")
+    g = a.astype(float).ravel()
     if g.size == 0:
         raise ValueError("tof_grid is empty: pass at least one flight time [s], e.g. np.linspace(600, 3600, 6)")
     if not np.all(np.isfinite(g)) or np.any(g <= 0):
@@ -532,7 +537,7 @@ def _tof_grid(tof_grid) -> np.ndarray:
 
 
 def _surface_point(body, p, name: str, tol: float) -> tuple[np.ndarray, int]:
-    (p,), _ = as_points(p, name)
+    p = _validate.vector3(p, name)
     h = float(body.signed_height(p))
     if abs(h) > tol:
         side = "inside" if h < 0 else "above"
@@ -679,17 +684,19 @@ def reachability(body, site, *, max_range: float, tof_grid, targets=None, execut
     max_range = positive(max_range, "max_range", "m")
     grid = _tof_grid(tof_grid)
     surface_tol = positive(surface_tol, "surface_tol", "m")
-    try:
-        min_range = float(min_range)
-    except (TypeError, ValueError):
-        raise ValueError(f"min_range must be a number >= 0 [m], got {min_range!r}") from None
-    if not (0 <= min_range < max_range):
+    min_range = _validate.nonnegative(min_range, "min_range", "m")
+    if not min_range < max_range:
         raise ValueError(f"min_range must be in [0, max_range={max_range:g}) [m], got {min_range!r}")
-    from .hop import solve_hop
+    from .hop import check_hop_options, solve_hop
 
+    seed = _validate.optional(_validate.nonnegative_int, seed, "seed")
     hop_options = _check_options(hop_options, solve_hop, {
         "on_failure": "failures are always returned", "polish_with": "the hop is solved on the body's own field"},
         "hop_options")
+    try:  # values too, with solve_hop's own checkers: a bad one is one error here, not one per task
+        hop_options = check_hop_options(hop_options)
+    except ValueError as exc:
+        raise ValueError(f"hop_options: {exc}") from None
     spec = body_spec(body)
     local = _get_body(spec)
     site, _ = _surface_point(local, site, "site", surface_tol)
@@ -1003,16 +1010,9 @@ def dispersion(body, hop, *, speed_sigma: float, angle_sigma: float, n_samples: 
     """
     t0 = time.perf_counter()
     _check_run_args(executor, chunksize)
-    sig = {}
-    for name, val in (("speed_sigma", speed_sigma), ("angle_sigma", angle_sigma)):
-        try:
-            x = float(val)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a number >= 0, got {val!r}") from None
-        if not (np.isfinite(x) and x >= 0):
-            raise ValueError(f"{name} must be finite and >= 0 ({'relative' if name[0] == 's' else 'rad'}), "
-                             f"got {val!r}")
-        sig[name] = x
+    sig = {"speed_sigma": _validate.nonnegative(speed_sigma, "speed_sigma"),
+           "angle_sigma": _validate.nonnegative(angle_sigma, "angle_sigma", "rad")}
+    seed = _validate.optional(_validate.nonnegative_int, seed, "seed")
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
         raise ValueError(f"n_samples must be an integer >= 1, got {n_samples!r}")
     n = int(n_samples)

@@ -326,6 +326,43 @@ def _polish(body, polish_body, r0, rf, tof, v, traj, rtol_p, polish_tol, max_pol
         v = v + np.linalg.solve(J, dr_p)
 
 
+#: checker of each keyword option of :func:`solve_hop` (the value converted, or a ValueError naming it)
+_OPTION_CHECKS = {
+    "on_failure": lambda v: V.choice(v, "on_failure", ("raise", "return")),
+    "tol": lambda v: positive(v, "tol", "m"),
+    "max_iter": lambda v: V.nonnegative_int(v, "max_iter"),
+    "guess": lambda v: V.optional(V.vector3, v, "guess", "m/s"),
+    "way": lambda v: V.choice(v, "way", ("short", "long")),
+    "surface_tol": lambda v: V.nonnegative(v, "surface_tol", "m"),
+    "rtol": lambda v: V.optional(V.rtol, v, "rtol"),
+    "polish_rtol": lambda v: V.optional(V.rtol, v, "polish_rtol"),
+    "polish_with": lambda v: V.optional(V.body, v, "polish_with"),
+    "polish_tol": lambda v: positive(v, "polish_tol", "m"),
+    "max_polish": lambda v: V.nonnegative_int(v, "max_polish"),
+    "polish_nodes": lambda v: V.nonnegative_int(v, "polish_nodes"),
+    "clearance": lambda v: V.boolean(v, "clearance"),
+    "fast_start": lambda v: V.optional(V.boolean, v, "fast_start"),
+    "method": lambda v: V.choice(v, "method", METHODS),
+    "max_evaluations": lambda v: V.positive_int(v, "max_evaluations"),
+    "max_wall_time": lambda v: V.optional(positive, v, "max_wall_time", "s"),
+}
+
+
+def check_hop_options(options) -> dict:
+    """Keyword options of :func:`solve_hop` checked and converted by the same checkers ``solve_hop`` uses.
+
+    Campaigns call this before any work so that a bad value (``{"tol": nan}``) is one clear error, not a
+    failure in every task. Names without a checker (``disturbance``) pass unchanged; unknown names are the
+    caller's to reject.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, its value and the accepted values.
+    """
+    return {k: _OPTION_CHECKS[k](v) if k in _OPTION_CHECKS else v for k, v in options.items()}
+
+
 def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25,
               on_failure: str = "raise", guess=None, way: str = "short", surface_tol: float = 1.0,
               rtol: float | None = None, polish_with=None, polish_tol: float = 1e-3, max_polish: int = 6,
@@ -424,23 +461,15 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
     r0 = V.vector3(r0, "r0")
     rf = V.vector3(rf, "rf")
     tof = positive(tof, "tof", "s")
-    on_failure = V.choice(on_failure, "on_failure", ("raise", "return"))
-    tol = positive(tol, "tol", "m")
-    max_iter = V.nonnegative_int(max_iter, "max_iter")
-    guess = V.optional(V.vector3, guess, "guess", "m/s")
-    way = V.choice(way, "way", ("short", "long"))
-    surface_tol = V.nonnegative(surface_tol, "surface_tol", "m")
-    rtol = V.optional(V.rtol, rtol, "rtol")
-    polish_rtol = V.optional(V.rtol, polish_rtol, "polish_rtol")
-    V.optional(V.body, polish_with, "polish_with")
-    polish_tol = positive(polish_tol, "polish_tol", "m")
-    max_polish = V.nonnegative_int(max_polish, "max_polish")
-    polish_nodes = V.nonnegative_int(polish_nodes, "polish_nodes")
-    clearance = V.boolean(clearance, "clearance")
-    fast_start = V.optional(V.boolean, fast_start, "fast_start")
-    method = V.choice(method, "method", METHODS)
-    max_evaluations = V.positive_int(max_evaluations, "max_evaluations")
-    max_wall_time = V.optional(positive, max_wall_time, "max_wall_time", "s")
+    o = check_hop_options(dict(
+        on_failure=on_failure, tol=tol, max_iter=max_iter, guess=guess, way=way, surface_tol=surface_tol, rtol=rtol,
+        polish_rtol=polish_rtol, polish_with=polish_with, polish_tol=polish_tol, max_polish=max_polish,
+        polish_nodes=polish_nodes, clearance=clearance, fast_start=fast_start, method=method,
+        max_evaluations=max_evaluations, max_wall_time=max_wall_time))
+    (on_failure, tol, max_iter, guess, way, surface_tol, rtol, polish_rtol, polish_tol, max_polish, polish_nodes,
+     clearance, fast_start, method, max_evaluations, max_wall_time) = (o[k] for k in (
+        "on_failure", "tol", "max_iter", "guess", "way", "surface_tol", "rtol", "polish_rtol", "polish_tol",
+        "max_polish", "polish_nodes", "clearance", "fast_start", "method", "max_evaluations", "max_wall_time"))
     check_dynamics(body, tof)
     _check_surface(body, r0, "r0", surface_tol)
     _check_surface(body, rf, "rf", surface_tol)

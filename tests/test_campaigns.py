@@ -354,10 +354,15 @@ def test_reachability_with_raising_tasks_is_not_a_success(sphere_pm):
 
 def test_reachability_with_hops_that_raise_is_not_a_success(sphere_pm, pool):
     site, targets = _three_targets(sphere_pm)
+    # a disturbance that is neither callable nor a vector passes the up-front checks and raises in every hop
     res = reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0], targets=targets, executor=pool,
-                       hop_options={"method": "no-such-integrator"})
+                       hop_options={"disturbance": "not-a-field"})
     assert not res.success and res.n_errors == 3 and not res.reachable.any()
-    assert "3 of 3 hops raised" in res.message and "error ValueError" in res.message and "method" in res.message
+    assert "3 of 3 hops raised" in res.message and "error ValueError" in res.message and "disturbance" in res.message
+    # a bad option value solve_hop can check is one error before any work, not one per hop
+    with pytest.raises(ValueError, match=r"hop_options: method='no-such-integrator': use one of 'RK45'"):
+        reachability(sphere_pm, site, max_range=100.0, tof_grid=[1500.0], targets=targets, executor=pool,
+                     hop_options={"method": "no-such-integrator"})
 
 
 def test_dispersion_refuses_a_hop_that_did_not_converge(sphere_exact, exact_hop, pool):
