@@ -11,7 +11,7 @@ import numpy as np
 import trimesh
 
 from . import _config
-from ._validate import as_points, positive
+from ._validate import as_points, positive, real
 from .gravity.model import GravityEval, GravityModel
 
 log = logging.getLogger(__name__)
@@ -275,10 +275,7 @@ class Body:
             raise TypeError(f"mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
         self.name = str(name)
         self.density = positive(density, "density", "kg/m^3")
-        try:
-            period = float(rotation_period)
-        except (TypeError, ValueError):
-            raise ValueError(f"rotation_period must be a number [s], got {rotation_period!r}") from None
+        period = real(rotation_period, "rotation_period", "s", allow_inf=True)
         if not (period > 0):
             raise ValueError(f"rotation_period must be > 0 [s] (inf for no spin), got {rotation_period!r}")
         self.rotation_period = period

@@ -51,11 +51,9 @@ FUZZ = settings(max_examples=12, deadline=None, derandomize=True, database=None,
                                        HealthCheck.filter_too_much])
 
 XFAIL_LOC = "issue 15 class {}: fixed on branch rel-loc"
-XFAIL_IO = "issue 15 class {}: fixed on branch rel-io"
 
 
 VALIDATION_LOC = "issue 15 class 4 in a module owned by rel-loc (localization/swarm): not validated on this branch"
-VALIDATION_IO = "issue 15 class 4 in a module owned by rel-io (lambert/campaigns/io): not validated on this branch"
 
 
 def _xfail(reason):
@@ -300,11 +298,10 @@ def test_gravity_models_bad_points(ball_exact, kind, bad):
 
 
 # ---------------------------------------------------------------------- bodies
-@pytest.mark.parametrize("arg", ["density", pytest.param("rotation_period", marks=_xfail(
-    "issue 15 class 4 in hopopt/body.py (rel-io's file): rotation_period=True or '1e3' is converted by float()"))])
+@pytest.mark.parametrize("arg", ["density", "rotation_period"])
 def test_body_bad_scalars(ball_exact, arg):
     @FUZZ
-    @given(bad=bad_positive().filter(lambda v: not (arg == "rotation_period" and v == INF)))
+    @given(bad=bad_positive().filter(lambda v: not (arg == "rotation_period" and isinstance(v, float) and v == INF)))
     def run(bad):
         kw = {"density": 2000.0, "rotation_period": 3600.0, arg: bad}
         rejects(lambda: Body(ball_exact.mesh, **kw), arg)
@@ -583,9 +580,7 @@ REACH_ARGS = {"max_range": bad_positive(), "min_range": bad_nonneg(), "surface_t
               "hop_options": st.sampled_from([{"tolerance": 1e-3}, {"tol": NAN}, "tol=1", [1]])}
 
 
-@pytest.mark.parametrize("arg", _params(REACH_ARGS, {"hop_options": XFAIL_IO.format(7), "min_range": VALIDATION_IO,
-                                                     "seed": VALIDATION_IO, "site": VALIDATION_IO,
-                                                     "tof_grid": VALIDATION_IO}))
+@pytest.mark.parametrize("arg", sorted(REACH_ARGS))
 def test_reachability_bad_argument(ball, arg):
     from hopopt.campaigns import reachability
 
@@ -607,8 +602,7 @@ DISP_ARGS = {"speed_sigma": bad_nonneg(), "angle_sigma": bad_nonneg(), "n_sample
              "max_time": bad_positive(True)}
 
 
-@pytest.mark.parametrize("arg", _params(DISP_ARGS, {"speed_sigma": VALIDATION_IO, "angle_sigma": VALIDATION_IO,
-                                                    "seed": VALIDATION_IO}))
+@pytest.mark.parametrize("arg", sorted(DISP_ARGS))
 def test_dispersion_bad_argument(ball, ball_hop, arg):
     from hopopt.campaigns import dispersion
 
@@ -668,12 +662,11 @@ def test_load_result_of_a_damaged_file(saved_hop, tmp_path, target, kind):
     except ValueError as exc:
         from hopopt.io.results import ResultFileError
 
-        if not isinstance(exc, ResultFileError):
-            pytest.xfail(XFAIL_IO.format(6) + f" ({type(exc).__name__}: {exc})")
+        assert isinstance(exc, ResultFileError), f"{type(exc).__name__} instead of ResultFileError: {exc}"
         assert "hop" in str(exc)
         return
     except Exception as exc:  # noqa: BLE001
-        pytest.xfail(XFAIL_IO.format(6) + f" ({type(exc).__name__}: {exc})")
+        pytest.fail(f"{type(exc).__name__} instead of ResultFileError: {exc}")
     # loading may only succeed when the damage did not touch the data
     assert np.array_equal(out.v0, saved_hop_v0(folder)), "a damaged file loaded as a different result"
 
@@ -684,8 +677,6 @@ def saved_hop_v0(folder):
     return load_result(folder / "hop.json").v0
 
 
-@pytest.mark.xfail(reason="issue 15 class 6 (rel-io's hopopt/io/results.py): a non-dataclass raises TypeError",
-                   strict=False)
 @FUZZ
 @given(bad=st.sampled_from([None, 3, "result", object(), {"a": 1}]))
 def test_save_result_bad_result(tmp_path_factory, bad):

@@ -154,7 +154,7 @@ def test_swarm_round_trip_with_mixed_types(hops, tmp_path):
 
 
 def test_failures_are_explicit(hops, tmp_path):
-    with pytest.raises(TypeError, match="dataclass instance"):
+    with pytest.raises(ValueError, match="result must be a dataclass instance"):
         save_result({"a": 1}, tmp_path / "x.json")
     with pytest.raises(TypeError, match="HopResult.message"):
         save_result(dataclasses.replace(hops[0], message=object()), tmp_path / "bad.json")

@@ -57,6 +57,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _validate
+
 log = logging.getLogger(__name__)
 
 #: file format tag and version written into every result file
@@ -391,9 +393,10 @@ def save_result(result, path, *, internals: bool = False) -> list[Path]:
 
     Raises
     ------
+    ValueError
+        ``result`` is not a dataclass instance (a bad argument, as everywhere in the public API).
     TypeError
-        ``result`` is not a dataclass, or a field holds a value that cannot be stored (the message
-        names the field).
+        A field holds a value that cannot be stored (the message names the field).
 
     Notes
     -----
@@ -402,7 +405,8 @@ def save_result(result, path, *, internals: bool = False) -> list[Path]:
     point leaves the previous file intact.
     """
     if not dataclasses.is_dataclass(result) or isinstance(result, type):
-        raise TypeError(f"result must be a dataclass instance (e.g. HopResult), got {type(result).__name__}")
+        raise ValueError(f"result must be a dataclass instance (e.g. HopResult), got {type(result).__name__} "
+                         f"{_validate._describe(result)}")
     jpath, npath = _paths(path)
     enc = _Encoder(internals)
     data = enc.dataclass(result)
