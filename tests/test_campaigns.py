@@ -4,7 +4,9 @@ bad input and explicit per-target / per-sample failures."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
@@ -178,7 +180,17 @@ def test_dispersion_mean_converges_to_nominal(sphere_exact, exact_hop, pool):
     # ellipse geometry consistent with the samples; mostly a downrange scatter for a speed error
     lam = np.linalg.eigvalsh(np.cov(xy.T))
     np.testing.assert_allclose(np.sort(d.semi_axes_1sigma), np.sqrt(lam), rtol=1e-12)
-    np.testing.assert_allclose(d.semi_axes_3sigma, 3 * d.semi_axes_1sigma)
+    # the 3-sigma semi-axes against the samples themselves: 3 x the sample standard deviation along the
+    # reported major axis (from ``orientation``, not from the covariance) and along its perpendicular
+    major = np.array([np.cos(d.orientation), np.sin(d.orientation)])
+    minor = np.array([-major[1], major[0]])
+    np.testing.assert_allclose(d.semi_axes_3sigma, 3 * np.array([(xy @ major).std(ddof=1), (xy @ minor).std(ddof=1)]),
+                               rtol=1e-9)
+    # and the coverage a Gaussian scatter gives: 98.9 % inside the 3-sigma ellipse, 39.3 % inside the 1-sigma one
+    # (binomial 3-sigma bands for n = 48: >= 45 and 11 ... 27 samples)
+    c = xy - xy.mean(axis=0)
+    r3 = np.hypot(c @ major / d.semi_axes_3sigma[0], c @ minor / d.semi_axes_3sigma[1])
+    assert (r3 <= 1).sum() >= 45 and 11 <= (3 * r3 <= 1).sum() <= 27, np.sort(r3)
     assert d.semi_axes_1sigma[0] > 0.1  # 1 % of the speed moves a 46 m hop by ~1 m (measured 0.89 m)
     assert abs(d.orientation) < np.deg2rad(30)
     pts = d.ellipse_points(1.0, 16)
@@ -198,10 +210,18 @@ def test_default_pool_and_dask_give_identical_results(sphere_exact, exact_hop, s
         ex = client.get_executor()
         b = dispersion(sphere_exact, exact_hop, **kw, executor=ex, chunksize=3)
         rb = reachability(sphere_pm, site, **rkw, executor=ex, chunksize=1)
-    assert a.n_workers == 2 and b.chunksize == 3
+    # the run layout, computed: the default pool has one worker per CPU and a default chunk of ceil(n / (4 workers))
+    # (documented); the Dask executor's worker count is read from the cluster (2 workers x 1 thread)
+    assert a.n_workers == (os.cpu_count() or 1) and a.chunksize == math.ceil(10 / (4 * a.n_workers))
+    assert b.n_workers == 2
     for k in ("landing_points", "impact_times", "launch_velocities", "offsets", "covariance", "landed"):
         assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
-    assert a.reasons == b.reasons and a.seed == b.seed == 123
+    assert a.reasons == b.reasons
+    # the recorded seed reproduces the samples (sample i does not depend on n_samples or max_time)
+    with ThreadPoolExecutor(1) as ex:
+        again = dispersion(sphere_exact, exact_hop, speed_sigma=0.02, angle_sigma=0.02, n_samples=3, seed=a.seed,
+                           max_time=1.0, executor=ex)
+    assert np.array_equal(again.launch_velocities, a.launch_velocities[:3])
     for k in ReachabilityResult._ARRAYS:
         assert np.array_equal(getattr(ra, k), getattr(rb, k), equal_nan=True), k
     assert ra.reasons == rb.reasons
