@@ -152,6 +152,10 @@ def jacobi_constant(body, states) -> np.ndarray:
     return 0.5 * np.einsum("ij,ij->i", s[:, 3:], s[:, 3:]) - 0.5 * w * w * (s[:, 0] ** 2 + s[:, 1] ** 2) - U
 
 
+#: ``solve_ivp`` methods that accept only a scalar ``rtol``
+IMPLICIT = ("Radau", "BDF")
+
+
 def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: bool = False,
               stop_at_impact: bool = False, t_eval=None, dense: bool = True,
               disturbance: Callable | None = None, method: str = "DOP853",
@@ -270,8 +274,9 @@ def propagate(body, r0, v0, tof: float, *, rtol: float = RTOL, atol=None, stm: b
                                    t_eval, first_step, required=engine == "compiled")
     if traj is None:
         rhs = _rhs_factory(model, body.spin_rate, stm, disturbance)
-        sol = solve_ivp(rhs, (0.0, tof), y0, method=method, rtol=rt, atol=atol,
-                        dense_output=dense or stop_at_impact, t_eval=t_eval,
+        # SciPy's implicit methods take one scalar rtol (an array fails inside them): the tightest component's
+        sol = solve_ivp(rhs, (0.0, tof), y0, method=method, rtol=float(rt.min()) if method in IMPLICIT else rt,
+                        atol=atol, dense_output=dense or stop_at_impact, t_eval=t_eval,
                         **({} if first_step is None else {"first_step": first_step}))
         traj = Trajectory(
             t=sol.t, states=sol.y[:6].T.copy(), stm=sol.y[6:, -1].reshape(6, 6).copy() if stm else None,

@@ -427,8 +427,9 @@ def solve_hop(body, r0, rf, tof: float, *, tol: float = 1e-3, max_iter: int = 25
         miss together with the fast field's centimetres). Default: on for exact
         fields of at least :data:`FAST_START_FACETS` facets when no
         ``polish_with`` is given.
-    method : {"RK45", "DOP853"} or another ``solve_ivp`` method
-        Integrator of the shooting arcs (compiled for RK45 and DOP853). RK45
+    method : {"RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA"}
+        Integrator of the shooting arcs (compiled for RK45 and DOP853; the others run in SciPy's
+        ``solve_ivp``); anything else is a ``ValueError`` listing these (:data:`METHODS`). RK45
         by default: the field's facet-scale roughness near launch and landing
         keeps DOP853 far below its order, and Dormand-Prince 5(4) needs about
         half its evaluations at every tolerance from 1e-7 to 1e-10 (measured

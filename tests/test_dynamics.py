@@ -106,3 +106,20 @@ def test_non_finite_state():
     s = bodies.sphere(100.0, 1)
     with pytest.raises(ValueError, match="v0"):
         propagate(s, [100.0, 0, 0], [np.nan, 0, 0], 10.0)
+
+
+@pytest.mark.parametrize("method", ["RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA"])
+def test_every_accepted_method_integrates(method):
+    """Every method solve_hop and propagate accept runs (Radau and BDF failed inside SciPy on the per-component
+    rtol array) and lands on the reference arc: a 15 min arc with its STM on a 100 m point-mass ball, rtol 1e-10,
+    against DOP853 at 1e-12 (measured max state error 4e-11 ... 2e-7 m, STM 4e-9 ... 1e-5)."""
+    from hopopt.hop import METHODS
+
+    assert method in METHODS
+    b = bodies.sphere(100.0, 1).with_gravity("point_mass")
+    r0, v0 = b.mesh.vertices[0], np.array([0.01, 0.02, 0.03])
+    ref = propagate(b, r0, v0, 900.0, rtol=1e-12, method="DOP853", stm=True)
+    tr = propagate(b, r0, v0, 900.0, rtol=1e-10, method=method, stm=True, engine="scipy")
+    assert tr.success, tr.message
+    np.testing.assert_allclose(tr.final_state, ref.final_state, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(tr.stm, ref.stm, rtol=0, atol=1e-3)
