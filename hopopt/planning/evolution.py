@@ -50,6 +50,20 @@ PENALTY_WEIGHT = 100.0
 FAIL_COST = 10.0
 #: cost of a hop whose arc passes through the body [m/s] (plus 100 depth^2)
 CLEARANCE_COST = 1.0
+#: pack mutation: chord of the re-cut hops as a fraction of the hop range
+PACK_FILL = 0.999
+#: pack mutation: give up when a re-cut hop would be shorter than this fraction of the range
+MIN_PACK_STEP = 0.2
+#: 1/5 success rule: factor per generation and bounds of the step factor on sigma_pi, sigma_gamma
+STEP_UP = 1.22
+STEP_MIN = 0.02
+STEP_MAX = 2.0
+#: named settings of :func:`evolve` (``variant=``): the paper's operators, or with the pack mutation and
+#: the 1/5 success rule (docs/ea_convergence.md)
+VARIANTS = {
+    "paper": {"p_pack": 0.0, "adapt_sigma": False},
+    "converge": {"p_pack": 0.1, "adapt_sigma": True},
+}
 
 
 @dataclass
@@ -77,6 +91,8 @@ class Individual:
     origin: str = "rrt"
     delta: float = float("nan")
     guesses: list | None = field(default=None, repr=False)
+    born: int = 0
+    parent_cost: float = float("nan")
 
     @property
     def n_hops(self) -> int:
@@ -127,6 +143,9 @@ class EAResult:
         RRT samples drawn (initial and injected).
     timings : dict [s]
         "rrt" (initial population), "ea" (generations, including injected samples).
+    history_step : (G+1,) float
+        Factor on sigma_Pi and sigma_Gamma used by each generation's mutations (1 without
+        ``adapt_sigma``; entry 0: 1).
     """
 
     best: Individual | None
@@ -140,6 +159,7 @@ class EAResult:
     generations: int
     rrt_samples: int
     timings: dict
+    history_step: np.ndarray = field(default_factory=lambda: np.array([]))
 
 
 class Evolver:
@@ -147,7 +167,7 @@ class Evolver:
 
     def __init__(self, oracle: HopOracle, start, goal, *, max_hop: float, delta_range, rng, rrt_iterations: int,
                  goal_bias: float, sigma_pi: float | None, sigma_gamma: float, crossover_rate: float,
-                 p_delete: float, weight: str):
+                 p_delete: float, weight: str, p_pack: float = 0.0, adapt_sigma: bool = False):
         self.o = oracle
         self.body = oracle.body
         self.start = np.asarray(start, float)
@@ -161,6 +181,10 @@ class Evolver:
         self.sigma_gamma = float(sigma_gamma)
         self.crossover_rate = float(crossover_rate)
         self.p_delete = float(p_delete)
+        self.p_pack = float(p_pack)
+        self.adapt_sigma = bool(adapt_sigma)
+        #: factor on sigma_pi and sigma_gamma (1/5 success rule when adapt_sigma)
+        self.step = 1.0
         self.weight = weight
         self.cone_max = oracle.options["cone_max"]
         self.samples = 0
@@ -247,6 +271,10 @@ class Evolver:
         nodes, tofs = c.nodes.copy(), c.tofs.copy()
         guesses = list(c.guesses) if c.guesses is not None else [None] * n
         changed = False
+        if n >= 2 and self.p_pack > 0.0 and rng.random() < self.p_pack:
+            packed = self.pack(nodes, forward=bool(rng.random() < 0.5))
+            if packed is not None:
+                return packed
         if n >= 2 and rng.random() < self.p_delete:
             k = int(rng.integers(1, n))                  # interior vertex to remove
             if np.linalg.norm(nodes[k + 1] - nodes[k - 1]) <= self.max_hop:
@@ -260,13 +288,68 @@ class Evolver:
         while not changed:
             for k in range(1, n):
                 if rng.random() < p:
-                    nodes[k] = self._project(nodes[k] + self.sigma_pi * rng.standard_normal(3))
+                    nodes[k] = self._project(nodes[k] + self.step * self.sigma_pi * rng.standard_normal(3))
                     changed = True
             for k in range(n):
                 if rng.random() < p:
-                    tofs[k] = max(tofs[k] * (1.0 + self.sigma_gamma * float(rng.standard_normal())), 0.2 * tofs[k])
+                    tofs[k] = max(tofs[k] * (1.0 + self.step * self.sigma_gamma * float(rng.standard_normal())),
+                                  0.2 * tofs[k])
                     changed = True
         return Individual(nodes, tofs, origin=c.origin, delta=c.delta, guesses=guesses)
+
+    def pack(self, nodes: np.ndarray, forward: bool = True) -> Individual | None:
+        """The same corridor re-cut into hops of (almost) the full range (None if no hop is saved or moved).
+
+        Walks the polyline ``nodes`` from one end and places each next node on it at chord
+        ``PACK_FILL * max_hop`` from the previous one (projected onto the mesh, shortened until
+        the chord fits); the remainder is the last hop. Transfer times are the oracle's mean ones.
+        """
+        P = nodes if forward else nodes[::-1]
+        target = PACK_FILL * self.max_hop
+        out = [P[0]]
+        j = 0                                   # current point lies on segment j .. j+1 (or is P[j])
+        cur = P[0]
+        for _ in range(4 * len(P) + 10):
+            if np.linalg.norm(P[-1] - cur) <= self.max_hop:
+                break
+            # first polyline vertex beyond j farther than target from cur
+            k = j + 1
+            while k < len(P) - 1 and np.linalg.norm(P[k] - cur) <= target:
+                k += 1
+            a, b = (cur if k == j + 1 else P[k - 1]), P[k]
+            lo, hi = 0.0, 1.0                   # |a + t (b - a) - cur| crosses target on [0, 1]
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                if np.linalg.norm(a + mid * (b - a) - cur) <= target:
+                    lo = mid
+                else:
+                    hi = mid
+            q = self._project(a + lo * (b - a))
+            for _ in range(8):                  # projection lengthened the chord: pull the point back
+                d = float(np.linalg.norm(q - cur))
+                if d <= self.max_hop:
+                    break
+                q = self._project(cur + (target / d) * (q - cur))
+            if np.linalg.norm(q - cur) > self.max_hop or np.linalg.norm(q - cur) < MIN_PACK_STEP * self.max_hop:
+                return None
+            out.append(q)
+            cur, j = q, k - 1
+        else:
+            return None
+        out.append(P[-1])
+        new = np.asarray(out if forward else out[::-1])
+        if len(new) > len(nodes):
+            return None
+        tofs = np.array([self.o.tof_params(a, b)[0] for a, b in zip(new[:-1], new[1:], strict=True)])
+        return Individual(new, tofs, origin="child", delta=self.max_hop, guesses=None)
+
+    def adapt(self, children: list[Individual]) -> None:
+        """Rechenberg's 1/5 success rule on :attr:`step` (children better than their parent)."""
+        if not self.adapt_sigma or not children:
+            return
+        ps = sum(c.cost < c.parent_cost for c in children) / len(children)
+        self.step *= STEP_UP if ps > 0.2 else (1.0 if ps == 0.2 else 1.0 / STEP_UP)
+        self.step = min(max(self.step, STEP_MIN), STEP_MAX)
 
     def tournament(self, pop: list[Individual]) -> Individual:
         i, j = self.rng.integers(len(pop), size=2)
@@ -277,7 +360,8 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
            delta_range=None, inject: int | None = None, rrt_iterations: int = 300, goal_bias: float = 0.1,
            sigma_pi: float | None = None, sigma_gamma: float = 0.1, crossover_rate: float = 0.5,
            p_delete: float = 0.2, weight: str = "delta_v", progress: bool = False,
-           max_sample_attempts: int | None = None) -> EAResult:
+           max_sample_attempts: int | None = None, variant: str = "paper", p_pack: float | None = None,
+           adapt_sigma: bool | None = None, callback=None) -> EAResult:
     """Evolve multi-hop paths from ``start`` to ``goal`` (Figure 5).
 
     Parameters
@@ -307,11 +391,16 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
         tqdm bar over generations.
     """
     t0 = time.perf_counter()
+    if variant not in VARIANTS:
+        raise ValueError(f"variant={variant!r}: use one of {tuple(VARIANTS)}")
+    p_pack = VARIANTS[variant]["p_pack"] if p_pack is None else float(p_pack)
+    adapt_sigma = VARIANTS[variant]["adapt_sigma"] if adapt_sigma is None else bool(adapt_sigma)
     if delta_range is None:
         delta_range = (max_hop, max_hop)
     ev = Evolver(oracle, start, goal, max_hop=max_hop, delta_range=delta_range, rng=rng,
                  rrt_iterations=rrt_iterations, goal_bias=goal_bias, sigma_pi=sigma_pi, sigma_gamma=sigma_gamma,
-                 crossover_rate=crossover_rate, p_delete=p_delete, weight=weight)
+                 crossover_rate=crossover_rate, p_delete=p_delete, weight=weight, p_pack=p_pack,
+                 adapt_sigma=adapt_sigma)
     N = int(population)
     n_inject = N // 2 if inject is None else int(inject)
     attempts = max_sample_attempts if max_sample_attempts is not None else 3 * N
@@ -331,6 +420,7 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
     pop = _select(pop, N)
     best = _best_feasible(pop, None)
     hb, hm, hf = [pop[0].cost], [float(np.mean([p.cost for p in pop]))], [sum(p.feasible for p in pop)]
+    hs = [1.0]
     t1 = time.perf_counter()
     from tqdm.auto import tqdm
     bar = tqdm(range(int(generations)), desc="EA", unit="gen", disable=not progress, leave=False)
@@ -341,28 +431,37 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
             if ev.rng.random() < ev.crossover_rate and len(pop) > 1:
                 b = ev.tournament(pop)
                 c = ev.crossover(a, b) if b is not a else ev.copy(a)
+                pc = min(a.cost, b.cost)
             else:
                 c = ev.copy(a)
-            children.append(ev.mutate(c))
+                pc = a.cost
+            c = ev.mutate(c)
+            c.born, c.parent_cost = _g + 1, pc
+            children.append(c)
+        hs.append(ev.step)
         new = []
         for _ in range(n_inject):
             ind = ev.rrt_sample(verify=False, origin="inject")
             if ind is not None:
+                ind.born = _g + 1
                 new.append(ind)
         ev.evaluate(children + new)
+        ev.adapt(children)
         pop = _select(pop + children + new, N)
         best = _best_feasible(pop, best)
         hb.append(pop[0].cost)
         hm.append(float(np.mean([p.cost for p in pop])))
         hf.append(sum(p.feasible for p in pop))
         bar.set_postfix(best=f"{pop[0].cost:.4g}", hops=oracle.hops_solved)
+        if callback is not None:
+            callback(_g + 1, pop, children, new)
     bar.close()
     timings = {"rrt": t_rrt, "ea": time.perf_counter() - t1}
     ok = best is not None
     msg = (f"best feasible path: {best.n_hops} hops, total Delta-v {best.total_delta_v:.5g} m/s"
            if ok else f"no feasible individual after {generations} generations (best J {pop[0].cost:.4g})")
     return EAResult(best, pop[0], np.array(hb), np.array(hm), np.array(hf, dtype=int), pop, ok, msg,
-                    int(generations), ev.samples, timings)
+                    int(generations), ev.samples, timings, np.array(hs))
 
 
 def _select(pool: list[Individual], n: int) -> list[Individual]:

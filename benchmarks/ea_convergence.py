@@ -1,0 +1,183 @@
+"""Convergence study of the evolutionary path optimiser (paper Figure 6, right).
+
+Runs :func:`hopopt.planning.evolution.evolve` for several variants and seeds on the
+Figure 6 scenario (start [-144, 53.21, 84.67] m, goal [222.5, -49.89, 49.26] m,
+Delta = 50 m, Delta ~ U(25, 50) m for the RRT samples) and prints, per generation,
+the mean and standard deviation over the seeds of the best cost J (Eq. 10), then
+per variant the first generation from which that standard deviation stays below
+``--target-std``, the hop solves per run, the final hop counts and the injected
+samples that ever survived a selection. With ``--refine`` each run's best path is
+refined by SCP (``ea+scp``, on the search body) and the spread of the refined
+costs is printed against the best of them.
+
+Variants (keyword arguments of ``evolve``):
+
+* ``paper``: the paper's algorithm as hopopt implements it (fixed sigma_Pi = 0.1 Delta,
+  sigma_Gamma = 0.1, N/2 injected RRT samples, truncation to the fittest N);
+* ``adapt``: + the 1/5 success rule on the mutation scales;
+* ``pack``: + the pack mutation (a corridor re-cut into full-range hops), p = 0.1;
+* ``pack+adapt``: both (hopopt's ``evolve(..., variant="converge")``);
+* ``pack+adapt-noinject``: both, without the injected samples.
+
+Exit status 1 when the variant named by ``--claim`` does not reach
+std(best) <= ``--target-std`` by generation ``--target-gen`` (or, with ``--refine``,
+when a refined run is more than ``--refine-spread`` above the best refined run).
+
+Usage::
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/ea_convergence.py                      # 4 seeds x 30 gens
+    python benchmarks/ea_convergence.py --seeds 10 --generations 50 --variants paper pack+adapt --log out/ea.log
+    python benchmarks/ea_convergence.py --body itokawa_like --population 6 --generations 12 --seeds 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from hopopt import bodies  # noqa: E402
+from hopopt.planning.evolution import VARIANTS, evolve  # noqa: E402
+from hopopt.planning.rrt import HopOracle  # noqa: E402
+
+START = [-144.0, 53.21, 84.67]
+GOAL = [222.5, -49.89, 49.26]
+STUDY = {
+    "paper": dict(variant="paper"),
+    "adapt": dict(variant="paper", adapt_sigma=True),
+    "pack": dict(variant="paper", p_pack=VARIANTS["converge"]["p_pack"]),
+    "pack+adapt": dict(variant="converge"),
+    "pack+adapt-noinject": dict(variant="converge", inject=0),
+}
+
+
+def load(name: str):
+    if name == "fast":
+        return bodies.itokawa(resolution="full").fast
+    if name in ("4k", "1k"):
+        return bodies.itokawa(resolution=name)
+    if name == "itokawa_like":
+        return bodies.itokawa_like(subdivisions=3)
+    raise ValueError(name)
+
+
+def run(body, variant: str, seed: int, args):
+    o = HopOracle(body)
+    s = body.closest_point(np.asarray(START))[0]
+    g = body.closest_point(np.asarray(GOAL))[0]
+    surv = [0]
+
+    def cb(gen, pop, children, new):
+        surv[0] += sum(1 for p in pop if p.born == gen and p.origin == "inject")
+
+    t0 = time.perf_counter()
+    r = evolve(o, s, g, max_hop=args.delta, rng=np.random.default_rng(seed), population=args.population,
+               generations=args.generations, delta_range=(args.delta_min, args.delta), callback=cb,
+               **STUDY[variant])
+    return r, o.hops_solved, time.perf_counter() - t0, surv[0]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--body", default="fast", choices=["fast", "4k", "1k", "itokawa_like"],
+                    help="search body: the full Gaskell model's fast field (plan_path's default), a decimation, "
+                         "or the generated itokawa_like")
+    ap.add_argument("--variants", nargs="+", default=["paper", "pack+adapt"], choices=list(STUDY))
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--generations", type=int, default=30)
+    ap.add_argument("--population", type=int, default=10)
+    ap.add_argument("--delta", type=float, default=50.0, help="hop range [m]")
+    ap.add_argument("--delta-min", type=float, default=25.0, help="RRT samples: Delta ~ U(delta_min, delta)")
+    ap.add_argument("--claim", default="pack+adapt", help="variant whose target decides the exit status")
+    ap.add_argument("--target-std", type=float, default=0.005, help="std of the best over seeds [m/s]")
+    ap.add_argument("--target-gen", type=int, default=None, help="generation (default: generations)")
+    ap.add_argument("--refine", action="store_true", help="refine each run's best by SCP and report the spread")
+    ap.add_argument("--refine-spread", type=float, default=0.01, help="largest refined excess over the best")
+    ap.add_argument("--log", default=None, help="also write the table to this file")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    try:
+        body = load(args.body)
+    except FileNotFoundError as exc:
+        print(f"shape model absent ({exc}); set HOPOPT_DATA", file=sys.stderr)
+        return 2
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    tg = args.generations if args.target_gen is None else args.target_gen
+    load0 = os.getloadavg()
+    res = {}
+    bar = tqdm(total=len(args.variants) * len(seeds), desc="EA runs", unit="run")
+    for v in args.variants:
+        for sd in seeds:
+            res[v, sd] = run(body, v, sd, args)
+            bar.set_postfix(variant=v, seed=sd, best=f"{res[v, sd][0].history_best[-1]:.4f}")
+            bar.update()
+    bar.close()
+    lines = [f"# EA convergence on {body.name} ({len(body.mesh.faces)} facets, {body.gravity.name} field): "
+             f"N = {args.population}, {args.generations} generations, seeds {seeds}, Delta ~ U({args.delta_min:g}, "
+             f"{args.delta:g}) m; load {load0[0]:.1f} -> {os.getloadavg()[0]:.1f}",
+             "best cost J [m/s]: mean +- std over the seeds", ""]
+    head = f"{'gen':>4} " + " ".join(f"{v:>24}" for v in args.variants)
+    lines.append(head)
+    B = {v: np.array([res[v, sd][0].history_best for sd in seeds]) for v in args.variants}
+    for k in range(args.generations + 1):
+        if k <= 10 or k % 5 == 0 or k == args.generations:
+            lines.append(f"{k:4d} " + " ".join(f"{B[v][:, k].mean():13.4f} +- {B[v][:, k].std():7.4f}"
+                                              for v in args.variants))
+    lines.append("")
+    ok = True
+    for v in args.variants:
+        sd_g = B[v].std(axis=0)
+        below = np.nonzero(sd_g > args.target_std)[0]
+        first = 0 if len(below) == 0 else int(below[-1]) + 1
+        first_s = f"{first}" if first <= args.generations else "never"
+        solves = [res[v, sd][1] for sd in seeds]
+        wall = [res[v, sd][2] for sd in seeds]
+        hops = [res[v, sd][0].best.n_hops if res[v, sd][0].best is not None else -1 for sd in seeds]
+        surv = [res[v, sd][3] for sd in seeds]
+        lines.append(f"{v:>20}: std <= {args.target_std:g} m/s from generation {first_s}; final best "
+                     f"{B[v][:, -1].min():.4f}..{B[v][:, -1].max():.4f} m/s; hops {hops}; hop solves/run "
+                     f"{np.mean(solves):.0f}; wall/run {np.mean(wall):.0f} s; injected survivors {surv}")
+        lines.append(f"{'':>20}  per seed: " + " ".join(f"{x:.4f}" for x in B[v][:, -1]))
+        if v == args.claim:
+            met = bool(sd_g[tg] <= args.target_std)
+            ok &= met
+            lines.append(f"{'':>20}  TARGET std(best) <= {args.target_std:g} m/s at generation {tg}: "
+                         f"{sd_g[tg]:.4g} -> {'MET' if met else 'NOT MET'}")
+    if args.refine:
+        from hopopt.planning.scp import refine_scp
+        lines.append("")
+        lines.append("SCP refinement of each run's best (search body, polish=False)")
+        for v in args.variants:
+            dv = []
+            for sd in tqdm(seeds, desc=f"SCP {v}", leave=False):
+                b = res[v, sd][0].best
+                mask = np.zeros(len(b.nodes), bool)
+                mask[[0, -1]] = True
+                rr = refine_scp(body, b.nodes, b.tofs, v0=np.array([e.v0 for e in b.edges]), waypoint_mask=mask,
+                                max_hop=args.delta * (1 - 1e-5), polish=False)
+                dv.append(rr.total_dv if rr.success or np.isfinite(rr.total_dv) else np.inf)
+            dv = np.array(dv)
+            spread = dv / dv.min() - 1
+            lines.append(f"{v:>20}: refined " + " ".join(f"{x:.4f}" for x in dv) + f"; worst excess over the best "
+                         f"{100 * spread.max():.2f} % (target {100 * args.refine_spread:g} %)")
+            if v == args.claim:
+                ok &= bool(spread.max() <= args.refine_spread)
+    text = "\n".join(lines)
+    print(text)
+    if args.log:
+        os.makedirs(os.path.dirname(os.path.abspath(args.log)), exist_ok=True)
+        with open(args.log, "w") as f:
+            f.write(text + "\n")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
