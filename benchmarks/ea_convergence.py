@@ -102,6 +102,9 @@ def main(argv=None):
     ap.add_argument("--refine", action="store_true", help="refine each run's best by SCP and report the spread")
     ap.add_argument("--refine-spread", type=float, default=0.01, help="largest refined excess over the best")
     ap.add_argument("--log", default=None, help="also write the table to this file")
+    ap.add_argument("--save", default=None, help="write the per-run histories to this .npz")
+    ap.add_argument("--load", nargs="+", default=None,
+                    help="no runs: print the table of runs saved by --save (e.g. seed ranges run in parallel)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     try:
@@ -109,24 +112,43 @@ def main(argv=None):
     except FileNotFoundError as exc:
         print(f"shape model absent ({exc}); set HOPOPT_DATA", file=sys.stderr)
         return 2
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     tg = args.generations if args.target_gen is None else args.target_gen
     load0 = os.getloadavg()
-    res = {}
-    bar = tqdm(total=len(args.variants) * len(seeds), desc="EA runs", unit="run")
-    for v in args.variants:
-        for sd in seeds:
-            res[v, sd] = run(body, v, sd, args)
-            bar.set_postfix(variant=v, seed=sd, best=f"{res[v, sd][0].history_best[-1]:.4f}")
-            bar.update()
-    bar.close()
+    if args.load:
+        res, seeds = {}, set()
+        for fn in args.load:
+            z = np.load(fn, allow_pickle=True)
+            for key, rec in z["runs"].item().items():
+                res[key] = rec
+                seeds.add(key[1])
+        seeds = sorted(seeds)
+        args.variants = [v for v in args.variants if all((v, sd) in res for sd in seeds)]
+        args.generations = min(len(res[k]["hb"]) for k in res) - 1
+        tg = args.generations if args.target_gen is None else min(args.target_gen, args.generations)
+    else:
+        seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+        res = {}
+        bar = tqdm(total=len(args.variants) * len(seeds), desc="EA runs", unit="run")
+        for v in args.variants:
+            for sd in seeds:
+                r, solves, wall, surv = run(body, v, sd, args)
+                best = r.best
+                res[v, sd] = dict(hb=r.history_best, hm=r.history_mean, step=r.history_step, solves=solves,
+                                  wall=wall, surv=surv, n_hops=best.n_hops if best is not None else -1,
+                                  nodes=None if best is None else best.nodes, tofs=None if best is None else best.tofs,
+                                  v0=None if best is None else np.array([e.v0 for e in best.edges]))
+                bar.set_postfix(variant=v, seed=sd, best=f"{r.history_best[-1]:.4f}")
+                bar.update()
+                if args.save:
+                    np.savez(args.save, runs=np.array(res, dtype=object))
+        bar.close()
     lines = [f"# EA convergence on {body.name} ({len(body.mesh.faces)} facets, {body.gravity.name} field): "
              f"N = {args.population}, {args.generations} generations, seeds {seeds}, Delta ~ U({args.delta_min:g}, "
              f"{args.delta:g}) m; load {load0[0]:.1f} -> {os.getloadavg()[0]:.1f}",
              "best cost J [m/s]: mean +- std over the seeds", ""]
     head = f"{'gen':>4} " + " ".join(f"{v:>24}" for v in args.variants)
     lines.append(head)
-    B = {v: np.array([res[v, sd][0].history_best for sd in seeds]) for v in args.variants}
+    B = {v: np.array([res[v, sd]["hb"][:args.generations + 1] for sd in seeds]) for v in args.variants}
     for k in range(args.generations + 1):
         if k <= 10 or k % 5 == 0 or k == args.generations:
             lines.append(f"{k:4d} " + " ".join(f"{B[v][:, k].mean():13.4f} +- {B[v][:, k].std():7.4f}"
@@ -138,10 +160,10 @@ def main(argv=None):
         below = np.nonzero(sd_g > args.target_std)[0]
         first = 0 if len(below) == 0 else int(below[-1]) + 1
         first_s = f"{first}" if first <= args.generations else "never"
-        solves = [res[v, sd][1] for sd in seeds]
-        wall = [res[v, sd][2] for sd in seeds]
-        hops = [res[v, sd][0].best.n_hops if res[v, sd][0].best is not None else -1 for sd in seeds]
-        surv = [res[v, sd][3] for sd in seeds]
+        solves = [res[v, sd]["solves"] for sd in seeds]
+        wall = [res[v, sd]["wall"] for sd in seeds]
+        hops = [res[v, sd]["n_hops"] for sd in seeds]
+        surv = [res[v, sd]["surv"] for sd in seeds]
         lines.append(f"{v:>20}: std <= {args.target_std:g} m/s from generation {first_s}; final best "
                      f"{B[v][:, -1].min():.4f}..{B[v][:, -1].max():.4f} m/s; hops {hops}; hop solves/run "
                      f"{np.mean(solves):.0f}; wall/run {np.mean(wall):.0f} s; injected survivors {surv}")
@@ -158,10 +180,10 @@ def main(argv=None):
         for v in args.variants:
             dv = []
             for sd in tqdm(seeds, desc=f"SCP {v}", leave=False):
-                b = res[v, sd][0].best
-                mask = np.zeros(len(b.nodes), bool)
+                b = res[v, sd]
+                mask = np.zeros(len(b["nodes"]), bool)
                 mask[[0, -1]] = True
-                rr = refine_scp(body, b.nodes, b.tofs, v0=np.array([e.v0 for e in b.edges]), waypoint_mask=mask,
+                rr = refine_scp(body, b["nodes"], b["tofs"], v0=b["v0"], waypoint_mask=mask,
                                 max_hop=args.delta * (1 - 1e-5), polish=False)
                 dv.append(rr.total_dv if rr.success or np.isfinite(rr.total_dv) else np.inf)
             dv = np.array(dv)

@@ -95,3 +95,36 @@ def test_unknown_variant_is_rejected(fig6):
     with pytest.raises(ValueError, match="variant='fast'.*paper"):
         evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(0), variant="fast")
     assert set(VARIANTS) == {"paper", "converge"}
+
+
+@pytest.fixture(scope="module")
+def short_leg(itokawa_full):
+    """A 138 m leg of the Figure 6 corridor on the full model's fast field (plan_path's search body):
+    at least ceil(138 / 50) = 3 hops."""
+    body = itokawa_full.fast
+    s0, g0 = np.asarray(FIG6_START), np.asarray(FIG6_GOAL)
+    s = body.closest_point(s0)[0]
+    g = body.closest_point(s0 + 140.0 * (g0 - s0) / np.linalg.norm(g0 - s0))[0]
+    assert np.ceil(np.linalg.norm(g - s) / 50.0) == 3
+    return body, s, g
+
+
+@pytest.mark.slow
+def test_converge_variant_reaches_the_minimum_hop_count_on_every_seed(short_leg):
+    """Same budget (N = 6, 8 generations): the paper's operators stay at 4 hops, the converge variant
+    reaches 3 on both seeds, is cheaper, and its two seeds agree within 2 %; the best is monotone (elitism)."""
+    body, s, g = short_leg
+    kw = dict(max_hop=50.0, population=6, generations=8, delta_range=(25.0, 50.0))
+    paper = evolve(HopOracle(body), s, g, rng=np.random.default_rng(0), variant="paper", **kw)
+    conv = [evolve(HopOracle(body), s, g, rng=np.random.default_rng(sd), variant="converge", **kw) for sd in (0, 1)]
+    assert paper.success and all(r.success for r in conv)
+    for r in (paper, *conv):
+        assert (np.diff(r.history_best) <= 0).all()             # elitist: never worse
+        assert r.best.cost == pytest.approx(r.history_best[-1], rel=1e-12) and r.best.feasible
+        assert np.linalg.norm(np.diff(r.best.nodes, axis=0), axis=1).max() <= 50.0 * (1 + 1e-9)
+    assert paper.best.n_hops > 3 and (paper.history_step == 1).all()
+    assert [r.best.n_hops for r in conv] == [3, 3]
+    assert max(r.best.cost for r in conv) < paper.best.cost
+    c = np.array([r.best.cost for r in conv])
+    assert c.max() / c.min() - 1 < 0.02, c                 # measured 1.4 % (paper seeds: 1.5 %, one hop more)
+    assert (conv[0].history_step != 1).any()                   # the 1/5 rule acted

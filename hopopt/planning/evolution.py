@@ -29,6 +29,20 @@ N/2 new RRT samples are injected; the fittest N of parents, children and
 samples survive. Hop solutions are cached by (r0, rf, tau), so unchanged genes
 are never re-solved; fitness evaluation batches the new hops of a generation
 and may run them in a process pool, which does not change any result.
+
+Two variants (``evolve(..., variant=...)``, measured in docs/ea_convergence.md):
+
+* ``"paper"``: the operators above with fixed sigma_Pi, sigma_Gamma;
+* ``"converge"``: adds two operators the paper does not describe. The *pack*
+  mutation (probability ``p_pack`` per child) re-cuts the child's corridor
+  into hops of the full range Delta from one end (random), the remainder being
+  the last hop: a launch speed grows like sqrt(chord) (|v0| = sqrt(g d) for the
+  45 deg hop on flat ground), so fewer, full-range hops are cheaper
+  (sum ~ sqrt(n g L)), and the paper's operators lower the hop count only by a
+  deletion that needs two adjacent hops to fit in one. The *1/5 success rule*
+  (Rechenberg) scales sigma_Pi and sigma_Gamma by ``STEP_UP`` up or down per
+  generation as more or fewer than 1/5 of the children beat their parent, so a
+  run keeps converging once its population has collapsed onto one corridor.
 """
 
 from __future__ import annotations
@@ -389,6 +403,15 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
         Probabilities of a crossover per child and of a vertex deletion per mutation.
     progress : bool
         tqdm bar over generations.
+    max_sample_attempts : int, optional
+        RRT samples tried for the initial population (default 3 N).
+    variant : {"paper", "converge"}
+        Operator set (module docstring, :data:`VARIANTS`).
+    p_pack, adapt_sigma : optional
+        Override the variant's pack probability per child and its 1/5 success rule.
+    callback : callable, optional
+        ``callback(generation, population, children, injected)`` after each generation's selection
+        (``Individual.born`` and ``Individual.parent_cost`` tell survivors and successes apart).
     """
     t0 = time.perf_counter()
     if variant not in VARIANTS:

@@ -206,7 +206,7 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
               goal_bias: float = 0.1, population: int = 10, generations: int = 20, inject: int | None = None,
               weight: str = "delta_v", cone_margin_deg: float | None = None, tof_tries: int = 3,
               verify_tol: float = 0.1, progress: bool = False, executor=None, refine_options: dict | None = None,
-              search_rtol: float | None = None) -> PlanResult:
+              search_rtol: float | None = None, ea_options: dict | None = None) -> PlanResult:
     """Plan a sequence of admissible ballistic hops from ``start`` to ``goal`` through ``waypoints``.
 
     Parameters
@@ -260,6 +260,8 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
         Passed to the refinement function.
     search_rtol : float, optional
         Propagation tolerance of search hops (default :data:`hopopt.planning.rrt.SEARCH_RTOL`).
+    ea_options : dict, optional
+        More keyword arguments of :func:`hopopt.planning.evolution.evolve`, e.g. ``{"variant": "paper"}``.
 
     Returns
     -------
@@ -339,7 +341,7 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
             dr = None if delta_range is None else (min(delta_range[0], hop_s), min(delta_range[1], hop_s))
             er = evolve(oracle, a, b, max_hop=hop_s, rng=rng, population=population, generations=generations,
                         delta_range=dr, inject=inject, rrt_iterations=rrt_iterations, goal_bias=goal_bias,
-                        weight=weight, progress=progress)
+                        weight=weight, progress=progress, **(ea_options or {}))
             timings["rrt"] += er.timings["rrt"]
             timings["ea"] += er.timings["ea"]
             stage["ea"].append(er)
