@@ -97,6 +97,23 @@ def test_unknown_variant_is_rejected(fig6):
     assert set(VARIANTS) == {"paper", "converge"}
 
 
+def test_pack_inject_recuts_the_injected_samples(fig6):
+    """pack_inject=True: every injected sample reaches the evaluation as a packed path (full-range hops,
+    origin "inject"); the callback sees them and the run stays elitist."""
+    body, s, g = fig6
+    seen = []
+    r = evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(5), population=2, generations=1,
+               inject=2, delta_range=(25.0, 50.0), variant="paper", pack_inject=True,
+               callback=lambda gen, pop, children, new: seen.extend(new))
+    assert r.success and len(seen) == 2
+    for ind in seen:
+        ch = np.linalg.norm(np.diff(ind.nodes, axis=0), axis=1)
+        assert ind.origin == "inject" and ind.born == 1 and ind.edges is not None
+        assert (ch <= 50.0 * (1 + 1e-12)).all()
+        assert (np.sort(ch)[1:] >= 0.99 * 50.0).all(), ch      # all but the remainder at the range
+    assert r.history_best[1] <= r.history_best[0]
+
+
 @pytest.fixture(scope="module")
 def short_leg(itokawa_full):
     """A 138 m leg of the Figure 6 corridor on the full model's fast field (plan_path's search body):

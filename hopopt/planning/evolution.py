@@ -375,7 +375,7 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
            sigma_pi: float | None = None, sigma_gamma: float = 0.1, crossover_rate: float = 0.5,
            p_delete: float = 0.2, weight: str = "delta_v", progress: bool = False,
            max_sample_attempts: int | None = None, variant: str = "paper", p_pack: float | None = None,
-           adapt_sigma: bool | None = None, callback=None) -> EAResult:
+           adapt_sigma: bool | None = None, pack_inject: bool = False, callback=None) -> EAResult:
     """Evolve multi-hop paths from ``start`` to ``goal`` (Figure 5).
 
     Parameters
@@ -409,6 +409,9 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
         Operator set (module docstring, :data:`VARIANTS`).
     p_pack, adapt_sigma : optional
         Override the variant's pack probability per child and its 1/5 success rule.
+    pack_inject : bool
+        Re-cut each injected RRT sample with the pack operator before it is evaluated (experimental,
+        docs/ea_convergence.md).
     callback : callable, optional
         ``callback(generation, population, children, injected)`` after each generation's selection
         (``Individual.born`` and ``Individual.parent_cost`` tell survivors and successes apart).
@@ -465,6 +468,11 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
         new = []
         for _ in range(n_inject):
             ind = ev.rrt_sample(verify=False, origin="inject")
+            if ind is not None and pack_inject:
+                packed = ev.pack(ind.nodes, forward=bool(ev.rng.random() < 0.5))
+                if packed is not None:
+                    packed.origin = "inject"
+                    ind = packed
             if ind is not None:
                 ind.born = _g + 1
                 new.append(ind)
