@@ -18,7 +18,8 @@ Variants (keyword arguments of ``evolve``):
 * ``pack``: + the pack mutation (a corridor re-cut into full-range hops), p = 0.1;
 * ``pack+adapt``: both (hopopt's ``evolve(..., variant="converge")``);
 * ``pack+adapt-noinject``: both, without the injected samples;
-* ``pack+adapt+packinject``: both, and the injected samples re-cut by the pack operator.
+* ``pack+adapt+packinject``: both, and the injected samples re-cut by the pack operator
+  (``evolve(..., variant="converge_inject")``).
 
 Exit status 1 when the claim for the variant named by ``--claim`` fails: every one of
 its runs ends at the smallest hop count of any run in the study, and (when ``paper`` is
@@ -59,7 +60,7 @@ STUDY = {
     "pack": dict(variant="paper", p_pack=VARIANTS["converge"]["p_pack"]),
     "pack+adapt": dict(variant="converge"),
     "pack+adapt-noinject": dict(variant="converge", inject=0),
-    "pack+adapt+packinject": dict(variant="converge", pack_inject=True),
+    "pack+adapt+packinject": dict(variant="converge_inject"),
 }
 
 

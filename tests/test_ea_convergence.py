@@ -94,7 +94,8 @@ def test_unknown_variant_is_rejected(fig6):
     body, s, g = fig6
     with pytest.raises(ValueError, match="variant='fast'.*paper"):
         evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(0), variant="fast")
-    assert set(VARIANTS) == {"paper", "converge"}
+    assert set(VARIANTS) == {"paper", "converge", "converge_inject"}
+    assert VARIANTS["converge_inject"] == {**VARIANTS["converge"], "pack_inject": True}
 
 
 def test_pack_inject_recuts_the_injected_samples(fig6):

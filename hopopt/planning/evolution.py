@@ -43,6 +43,9 @@ Two variants (``evolve(..., variant=...)``, measured in docs/ea_convergence.md):
   (Rechenberg) scales sigma_Pi and sigma_Gamma by ``STEP_UP`` up or down per
   generation as more or fewer than 1/5 of the children beat their parent, so a
   run keeps converging once its population has collapsed onto one corridor.
+* ``"converge_inject"``: ``"converge"`` with the injected RRT samples re-cut by
+  the pack operator too, so that fresh corridors can compete with the
+  population (unpacked, they never survive a selection).
 """
 
 from __future__ import annotations
@@ -75,8 +78,9 @@ STEP_MAX = 2.0
 #: named settings of :func:`evolve` (``variant=``): the paper's operators, or with the pack mutation and
 #: the 1/5 success rule (docs/ea_convergence.md)
 VARIANTS = {
-    "paper": {"p_pack": 0.0, "adapt_sigma": False},
-    "converge": {"p_pack": 0.1, "adapt_sigma": True},
+    "paper": {"p_pack": 0.0, "adapt_sigma": False, "pack_inject": False},
+    "converge": {"p_pack": 0.1, "adapt_sigma": True, "pack_inject": False},
+    "converge_inject": {"p_pack": 0.1, "adapt_sigma": True, "pack_inject": True},
 }
 
 
@@ -375,7 +379,7 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
            sigma_pi: float | None = None, sigma_gamma: float = 0.1, crossover_rate: float = 0.5,
            p_delete: float = 0.2, weight: str = "delta_v", progress: bool = False,
            max_sample_attempts: int | None = None, variant: str = "paper", p_pack: float | None = None,
-           adapt_sigma: bool | None = None, pack_inject: bool = False, callback=None) -> EAResult:
+           adapt_sigma: bool | None = None, pack_inject: bool | None = None, callback=None) -> EAResult:
     """Evolve multi-hop paths from ``start`` to ``goal`` (Figure 5).
 
     Parameters
@@ -405,13 +409,11 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
         tqdm bar over generations.
     max_sample_attempts : int, optional
         RRT samples tried for the initial population (default 3 N).
-    variant : {"paper", "converge"}
+    variant : {"paper", "converge", "converge_inject"}
         Operator set (module docstring, :data:`VARIANTS`).
-    p_pack, adapt_sigma : optional
-        Override the variant's pack probability per child and its 1/5 success rule.
-    pack_inject : bool
-        Re-cut each injected RRT sample with the pack operator before it is evaluated (experimental,
-        docs/ea_convergence.md).
+    p_pack, adapt_sigma, pack_inject : optional
+        Override the variant's pack probability per child, its 1/5 success rule, and whether each
+        injected RRT sample is re-cut by the pack operator before it is evaluated.
     callback : callable, optional
         ``callback(generation, population, children, injected)`` after each generation's selection
         (``Individual.born`` and ``Individual.parent_cost`` tell survivors and successes apart).
@@ -421,6 +423,7 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
         raise ValueError(f"variant={variant!r}: use one of {tuple(VARIANTS)}")
     p_pack = VARIANTS[variant]["p_pack"] if p_pack is None else float(p_pack)
     adapt_sigma = VARIANTS[variant]["adapt_sigma"] if adapt_sigma is None else bool(adapt_sigma)
+    pack_inject = VARIANTS[variant]["pack_inject"] if pack_inject is None else bool(pack_inject)
     if delta_range is None:
         delta_range = (max_hop, max_hop)
     ev = Evolver(oracle, start, goal, max_hop=max_hop, delta_range=delta_range, rng=rng,
