@@ -24,14 +24,15 @@ Variants (keyword arguments of ``evolve``):
 Exit status 1 when the claim for the variant named by ``--claim`` fails: every one of
 its runs ends at the smallest hop count of any run in the study, and (when ``paper`` is
 in the study) its mean best cost at ``--target-gen`` is at least ``--min-gain`` below the
-paper variant's. ``--require-std`` adds the paper's own claim, std(best) <= ``--target-std``
-at ``--target-gen`` (hopopt does not meet it: docs/ea_convergence.md), and ``--refine``
-adds that every refined run is within ``--refine-spread`` of the best refined run.
+paper variant's, and (unless ``--no-require-std``) the paper's own claim, std(best) <=
+``--target-std`` at ``--target-gen`` (met by ``pack+adapt+packinject``, not by ``paper`` or
+``pack+adapt``: docs/ea_convergence.md); ``--refine`` adds that every refined run is within
+``--refine-spread`` of the best refined run.
 
 Usage::
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/ea_convergence.py                      # 4 seeds x 30 gens
-    python benchmarks/ea_convergence.py --seeds 10 --generations 50 --variants paper pack+adapt --log out/ea.log
+    OPENBLAS_NUM_THREADS=1 python benchmarks/ea_convergence.py                      # 3 variants, 4 seeds x 30 gens
+    python benchmarks/ea_convergence.py --seeds 10 --generations 50 --target-gen 30 --log out/ea.log
     python benchmarks/ea_convergence.py --body itokawa_like --population 6 --generations 12 --seeds 3
 """
 
@@ -95,16 +96,18 @@ def main(argv=None):
     ap.add_argument("--body", default="fast", choices=["fast", "4k", "1k", "itokawa_like"],
                     help="search body: the full Gaskell model's fast field (plan_path's default), a decimation, "
                          "or the generated itokawa_like")
-    ap.add_argument("--variants", nargs="+", default=["paper", "pack+adapt"], choices=list(STUDY))
+    ap.add_argument("--variants", nargs="+", default=["paper", "pack+adapt", "pack+adapt+packinject"],
+                    choices=list(STUDY))
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--generations", type=int, default=30)
     ap.add_argument("--population", type=int, default=10)
     ap.add_argument("--delta", type=float, default=50.0, help="hop range [m]")
     ap.add_argument("--delta-min", type=float, default=25.0, help="RRT samples: Delta ~ U(delta_min, delta)")
-    ap.add_argument("--claim", default="pack+adapt", help="variant whose target decides the exit status")
+    ap.add_argument("--claim", default="pack+adapt+packinject", help="variant whose target decides the exit status")
     ap.add_argument("--target-std", type=float, default=0.005, help="std of the best over seeds [m/s]")
-    ap.add_argument("--require-std", action="store_true", help="the std target decides the exit status too")
+    ap.add_argument("--require-std", action=argparse.BooleanOptionalAction, default=True,
+                    help="the std target decides the exit status too (--no-require-std: reported only)")
     ap.add_argument("--min-gain", type=float, default=0.05,
                     help="claimed relative drop of the mean best cost against the paper variant")
     ap.add_argument("--target-gen", type=int, default=None, help="generation (default: generations)")
