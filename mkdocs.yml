@@ -24,6 +24,7 @@ nav:
   - Command line: cli.md
   - Examples: examples.md
   - Reliability: reliability.md
+  - EA convergence: ea_convergence.md
   - API:
       - Body: api/body.md
       - Built-in bodies: api/bodies.md
