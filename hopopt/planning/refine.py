@@ -49,7 +49,10 @@ from ..hop import HopError, solve_hop
 log = logging.getLogger(__name__)
 
 OBJECTIVES = ("sum_speed", "sum_speed_squared")
-INTEGRATORS = ("rk4", "rk4_graph", "cvodes")
+INTEGRATORS = ("stm", "rk4", "rk4_graph", "cvodes")
+HESSIANS = ("limited-memory", "gauss-newton")
+#: a refined path is returned when its total dv is at most the seed's times (1 + this) (integration round-off)
+SEED_DV_RTOL = 1e-6
 
 
 @dataclass
@@ -529,12 +532,15 @@ def _interval_function(body, integrator: str, n: int, n_sub: int):
 
 
 def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float | None = None,
-                 n_intervals: int = 12, max_cone_deg: float = 45.0, escape: bool = True,
+                 n_intervals: int | None = None, max_cone_deg: float = 45.0, escape: bool = True,
                  clearance_min: float = 0.0, objective: str = "sum_speed", ipopt_options: dict | None = None,
-                 polish=True, integrator: str = "rk4", n_substeps: int = 4, free_tof: bool = True,
-                 tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int = 8,
+                 polish=True, integrator: str = "stm", n_substeps: int = 4, free_tof: bool = True,
+                 tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int | None = None,
                  polish_tol: float = 1e-3, speed_eps: float | None = None, angle_tol_deg: float = 0.1,
-                 max_iter: int = 500, node_step: float | None = None, pass_rtol: float = 1e-5) -> RefineResult:
+                 max_iter: int = 500, node_step: float | None = None, pass_rtol: float = 1e-5,
+                 hessian: str = "limited-memory", rtol: float = 1e-8, final_rtol: float = 1e-9,
+                 method: str = "RK45", tof_interval: float | None = None, move_tol: float = 0.01,
+                 verify="exact", arrival_tol: float = 0.5, progress: bool = False) -> RefineResult:
     """Optimise a seed multi-hop path with multiple shooting and Ipopt (all hops in one NLP).
 
     Parameters
@@ -601,6 +607,27 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         Cone excess of polished hops tolerated before it is reported.
     max_iter : int
         Ipopt iterations per pass.
+    hessian : {"limited-memory", "gauss-newton"}
+        ``integrator="stm"``: L-BFGS, or the exact Hessian of objective and constraints without
+        the flow's second derivative.
+    rtol, final_rtol : float
+        ``integrator="stm"``: propagation tolerance of the chart passes and of the final
+        fixed-node pass.
+    method : {"RK45", "DOP853"}
+        ``integrator="stm"``: compiled integrator of the shooting intervals.
+    tof_interval : float [s], optional
+        ``integrator="stm"`` with ``n_intervals=None``: hop i gets ceil(tau_i / tof_interval)
+        intervals (1 .. 8); default a third of the median seed tof.
+    move_tol : float [m]
+        ``integrator="stm"``: the chart passes end when no node moves more than this.
+    verify : "exact", Body or None
+        ``integrator="stm"``: re-propagate every returned hop (no re-solve) on this field
+        (``"exact"``: ``body.exact``) and check arrival (within ``arrival_tol``), cones, escape,
+        chord and clearance there; None checks on ``body``'s own field only.
+    arrival_tol : float [m]
+        Largest arrival miss of that re-propagation.
+    progress : bool
+        tqdm bar over the passes.
 
     Returns
     -------
@@ -617,7 +644,18 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
     _check_common(max_cone_deg, objective, max_hop, clearance_min)
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator={integrator!r}: use one of {INTEGRATORS}")
-    M = int(n_intervals)
+    if integrator == "stm":
+        return _refine_stm(t0, body, nodes, tofs, v0=v0, waypoint_mask=waypoint_mask, max_hop=max_hop,
+                           n_intervals=n_intervals, max_cone_deg=max_cone_deg, escape=escape,
+                           clearance_min=clearance_min, objective=objective, ipopt_options=ipopt_options,
+                           polish=polish, free_tof=free_tof, tof_bounds=tof_bounds, normals=normals,
+                           surface_tol=surface_tol, max_outer=6 if max_outer is None else max_outer,
+                           polish_tol=polish_tol, speed_eps=speed_eps, angle_tol_deg=angle_tol_deg,
+                           max_iter=max_iter, node_step=node_step, pass_rtol=pass_rtol, hessian=hessian,
+                           rtol=rtol, final_rtol=final_rtol, method=method, tof_interval=tof_interval,
+                           move_tol=move_tol, verify=verify, arrival_tol=arrival_tol, progress=progress)
+    max_outer = 8 if max_outer is None else max_outer
+    M = 12 if n_intervals is None else int(n_intervals)
     if M < 1:
         raise ValueError(f"n_intervals must be >= 1, got {n_intervals!r}")
     path = _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol)
@@ -858,3 +896,163 @@ def _nlp_violations(body, P, V0, Svals, Evals, Nn, M, max_cone_deg, escape, max_
             if short > tol_len:
                 add("clearance", i, short, "m", f"interval node {short:.3g} m below the clearance plane")
     return out
+
+
+# ---------------------------------------------------------------------- the "stm" transcription
+def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, max_hop, chord_hops,
+                     clearance_min, arrival_tol, angle_tol_deg, stage, trajs=None, speed_tol=0.0):
+    """Named violations (physical units) of a path at its returned nodes.
+
+    ``ends`` : (H, 6) arrival states on the checked field; ``trajs`` : Trajectories for the clearance
+    (None: not checked).
+    """
+    from ..hop import arc_clearance
+
+    out = []
+    H = len(tofs)
+
+    def add(name, i, amt, unit, text):
+        out.append(Violation(name, int(i), float(amt), unit, f"hop {i}: {text}", stage))
+
+    ve = np.atleast_1d(body.escape_speed(P[:-1])) if escape else None
+    for i in range(H):
+        miss = float(np.linalg.norm(ends[i, :3] - P[i + 1]))
+        if not miss <= arrival_tol:
+            add("arrival", i, miss, "m", f"arrival misses node {i + 1} by {miss:.3g} m > {arrival_tol:g} m")
+        for name, v, n in (("launch_cone", V0[i], normals[i]), ("landing_cone", -ends[i, 3:], normals[i + 1])):
+            ang = float(np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1))))
+            if not ang - max_cone_deg <= angle_tol_deg:
+                add(name, i, ang - max_cone_deg, "deg", f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
+        if escape:
+            sp = float(np.linalg.norm(V0[i]))
+            if not sp - float(ve[i]) <= speed_tol:
+                add("escape", i, sp - ve[i], "m/s", f"|v0| {sp:.4g} m/s > escape speed {float(ve[i]):.4g} m/s")
+        if max_hop is not None and i in chord_hops:
+            c = float(np.linalg.norm(P[i + 1] - P[i]))
+            if c > max_hop * (1 + 1e-9):
+                add("max_hop", i, c - max_hop, "m", f"chord {c:.6g} m > max_hop {max_hop:g} m")
+        if trajs is not None:
+            h = float(arc_clearance(body, trajs[i], P[i], P[i + 1]))
+            if not h > min(clearance_min, 0.0) - 1e-3:
+                add("clearance", i, -h, "m", f"arc passes {-h:.3g} m below the surface")
+    return out
+
+
+def _seed_result(t0, path, message, stats, violations, iterations) -> RefineResult:
+    """The seed path returned by a failed refinement (never worse than the seed)."""
+    stats = dict(stats)
+    stats["returned"] = "seed"
+    return RefineResult(nodes=path.nodes.copy(), tofs=path.tofs.copy(), v0s=path.v0s.copy(), hops=[],
+                        total_dv=path.seed_dv, success=False, message=message, iterations=int(iterations),
+                        stats=stats, violations=violations, wall_time=time.perf_counter() - t0)
+
+
+def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_intervals, max_cone_deg, escape,
+                clearance_min, objective, ipopt_options, polish, free_tof, tof_bounds, normals, surface_tol,
+                max_outer, polish_tol, speed_eps, angle_tol_deg, max_iter, node_step, pass_rtol, hessian, rtol,
+                final_rtol, method, tof_interval, move_tol, verify, arrival_tol, progress) -> RefineResult:
+    """refine_ipopt with integrator="stm" (see :mod:`hopopt.planning.shooting`)."""
+    from .shooting import solve_passes
+
+    if hessian not in HESSIANS:
+        raise ValueError(f"hessian={hessian!r}: use one of {HESSIANS}")
+    if method not in ("RK45", "DOP853"):
+        raise ValueError(f"method={method!r}: use 'RK45' or 'DOP853'")
+    if int(max_outer) < 0:
+        raise ValueError(f"max_outer must be >= 0, got {max_outer!r}")
+    path = _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol)
+    pbody = _polish_body(body, polish)
+    if verify == "exact":
+        vbody = body.exact
+    elif verify is None or verify is False:
+        vbody = None
+    elif hasattr(verify, "gravity") and hasattr(verify, "mesh"):
+        vbody = verify
+    else:
+        raise ValueError(f"verify must be 'exact', a Body or None, got {verify!r}")
+    H = len(path.tofs)
+    Vs = float(np.sqrt(body.gm / body.radius))
+    eps = (1e-4 * Vs) if speed_eps is None else float(speed_eps)
+    tlo, thi = _tof_limits(path.tofs, tof_bounds)
+    if not free_tof:
+        tlo, thi = path.tofs.copy(), path.tofs.copy()
+    if n_intervals is None:
+        ti = float(np.median(path.tofs)) / 3.0 if tof_interval is None else float(tof_interval)
+        if not ti > 0:
+            raise ValueError(f"tof_interval must be > 0 [s], got {tof_interval!r}")
+        m = np.clip(np.ceil(path.tofs / ti), 1, 8).astype(int)
+    else:
+        if int(n_intervals) < 1:
+            raise ValueError(f"n_intervals must be >= 1, got {n_intervals!r}")
+        m = np.full(H, int(n_intervals))
+    pre = []
+    chord_hops = [i for i in range(H) if not (path.fixed[i] and path.fixed[i + 1])]
+    if max_hop is not None:
+        for i in range(H):
+            c = float(np.linalg.norm(path.nodes[i + 1] - path.nodes[i]))
+            if i not in chord_hops and c > max_hop:
+                pre.append(Violation("max_hop", i, c - max_hop, "m",
+                                     f"hop {i}: fixed nodes {i} and {i + 1} are {c:.4g} m apart > max_hop "
+                                     f"{max_hop:g} m", "input"))
+    out = solve_passes(body, path, max_cone_deg=max_cone_deg, escape=escape, max_hop=max_hop,
+                       clearance_min=clearance_min, objective=objective, eps=eps, tlo=tlo, thi=thi, m=m,
+                       hessian=hessian, rtol=rtol, final_rtol=final_rtol, method=method,
+                       ipopt_options=ipopt_options, max_iter=max_iter, max_outer=int(max_outer),
+                       surface_tol=surface_tol, node_step=node_step, move_tol=move_tol, pass_rtol=pass_rtol,
+                       progress=progress)
+    P, V0, tau, Nn = out["nodes"], out["v0s"], out["tofs"], out["normals"]
+    passes = out["passes"]
+    solver_time = float(sum(p["wall_time"] for p in passes))
+    d_surf = float(body.surface.closest(P[~path.fixed])[1].max()) if (~path.fixed).any() else 0.0
+    stats = {"status": out["status"], "objective": out["objective"], "solver_time": solver_time,
+             "outer_iterations": len(passes), "passes": passes, "seed_dv": path.seed_dv, "n_intervals": m.tolist(),
+             "integrator": "stm", "hessian": hessian, "nlp_dv": float(np.linalg.norm(V0, axis=1).sum()),
+             "surface_residual": d_surf, "chart_residual": max((p.get("residual", 0.0) for p in passes
+                                                                 if not p["final"]), default=0.0),
+             "last_chart_residual": next((p.get("residual", 0.0) for p in reversed(passes) if not p["final"]), 0.0),
+             "converged": out["converged"], "build_time": out["build_time"], "arc_time": out["arc_time"],
+             "arc_evaluations": out["arc_evaluations"], "propagations": out["propagations"],
+             "gravity_evaluations": out["gravity_evaluations"], "iterations_per_pass": [p["iterations"] for p in passes]}
+    # checks at the returned nodes: the NLP's own field, then (verify) a re-propagation on the exact one
+    Ys = out["arcs"]
+    viol = list(pre)
+    viol += _path_violations(body, P, V0, tau, Ys[:6].T, Nn, max_cone_deg=max_cone_deg, escape=escape,
+                             max_hop=max_hop, chord_hops=chord_hops, clearance_min=clearance_min,
+                             arrival_tol=max(1e-3, 1e-4 * float(np.median(np.linalg.norm(np.diff(P, axis=0),
+                                                                                           axis=1)))),
+                             angle_tol_deg=1e-3, stage="nlp", speed_tol=1e-6 * Vs)
+    if d_surf > surface_tol:
+        viol.append(Violation("surface", None, d_surf, "m",
+                              f"returned nodes {d_surf:.3g} m off the mesh > surface_tol {surface_tol:g} m", "nlp"))
+    tv = time.perf_counter()
+    if vbody is not None and not viol and out["final_ok"]:
+        trajs, ends = [], np.empty((H, 6))
+        for i in range(H):
+            tr = propagate(vbody, P[i], V0[i], float(tau[i]), rtol=final_rtol)
+            trajs.append(tr)
+            ends[i] = tr.final_state
+        vn = Nn if path.user_normals else local_normals(vbody.surface, P, vbody.normal_radius)
+        viol += _path_violations(vbody, P, V0, tau, ends, vn, max_cone_deg=max_cone_deg, escape=escape,
+                                 max_hop=max_hop, chord_hops=chord_hops, clearance_min=clearance_min,
+                                 arrival_tol=arrival_tol, angle_tol_deg=angle_tol_deg, stage="verify",
+                                 trajs=trajs)
+        stats["verify_miss"] = [float(np.linalg.norm(ends[i, :3] - P[i + 1])) for i in range(H)]
+        stats["verify_field"] = getattr(vbody.gravity, "name", "?")
+    stats["verify_time"] = time.perf_counter() - tv
+    refined_dv = float(np.linalg.norm(V0, axis=1).sum())
+    stats["refined_dv"] = refined_dv
+    msg = (f"Ipopt ({hessian}): {out['status']} after {out['iterations']} iterations in {len(passes)} pass(es)"
+           + ("" if out["converged"] else " (nodes still moving at max_outer)"))
+    if not out["final_ok"] or viol:
+        why = "; ".join(v.message for v in viol[:4]) if viol else f"final pass {out['status']}"
+        return _seed_result(t0, path, f"{msg}; refinement rejected, seed returned: {why}", stats, viol,
+                            out["iterations"])
+    if refined_dv > path.seed_dv * (1 + SEED_DV_RTOL):
+        return _seed_result(t0, path, f"{msg}; refined total dv {refined_dv:.6g} m/s > seed {path.seed_dv:.6g} "
+                            "m/s, seed returned", stats, viol, out["iterations"])
+    stats["returned"] = "refined"
+    res = _finish(t0, P, tau, V0, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
+                  True, msg, out["iterations"], stats, [], angle_tol_deg)
+    if not res.success:
+        return _seed_result(t0, path, f"{res.message}; seed returned", stats, res.violations, out["iterations"])
+    return res
