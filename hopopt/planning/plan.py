@@ -364,6 +364,10 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
         # a hair inside the bounds: the optimiser lands on them, the final re-solve must not cross them
         opts = dict(v0=s_v0, waypoint_mask=np.asarray(fixed), max_hop=hop_s * (1 - 1e-5),
                     max_cone_deg=45.0 - max(float(cone_margin_deg), REFINE_CONE_SLACK_DEG), polish=False)
+        if method == "ea+refine":
+            # the final stage below re-solves and verifies every hop on the exact field; the refinement checks
+            # its returned path on the search field only (an exact re-propagation here would cost as much again)
+            opts.update(verify=None, progress=progress)
         opts.update(refine_options or {})
         rr = refine_fn(search, s_nodes, s_tofs, **opts)
         timings["refine"] = time.perf_counter() - t0

@@ -538,7 +538,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                  tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int | None = None,
                  polish_tol: float = 1e-3, speed_eps: float | None = None, angle_tol_deg: float = 0.1,
                  max_iter: int = 500, node_step: float | None = None, pass_rtol: float = 1e-5,
-                 hessian: str = "limited-memory", rtol: float = 1e-8, final_rtol: float = 1e-9,
+                 hessian: str = "gauss-newton", rtol: float = 1e-8, final_rtol: float = 1e-9,
                  method: str = "RK45", tof_interval: float | None = None, move_tol: float = 0.01,
                  verify="exact", arrival_tol: float = 0.5, progress: bool = False) -> RefineResult:
     """Optimise a seed multi-hop path with multiple shooting and Ipopt (all hops in one NLP).
@@ -649,7 +649,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                            n_intervals=n_intervals, max_cone_deg=max_cone_deg, escape=escape,
                            clearance_min=clearance_min, objective=objective, ipopt_options=ipopt_options,
                            polish=polish, free_tof=free_tof, tof_bounds=tof_bounds, normals=normals,
-                           surface_tol=surface_tol, max_outer=6 if max_outer is None else max_outer,
+                           surface_tol=surface_tol, max_outer=3 if max_outer is None else max_outer,
                            polish_tol=polish_tol, speed_eps=speed_eps, angle_tol_deg=angle_tol_deg,
                            max_iter=max_iter, node_step=node_step, pass_rtol=pass_rtol, hessian=hessian,
                            rtol=rtol, final_rtol=final_rtol, method=method, tof_interval=tof_interval,

@@ -45,6 +45,9 @@ from ..geometry import local_normals
 log = logging.getLogger(__name__)
 
 HESSIANS = ("limited-memory", "gauss-newton")
+#: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
+USABLE = ("Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small", "Maximum_CpuTime_Exceeded",
+          "Maximum_WallTime_Exceeded", "Restoration_Failed", "Error_In_Step_Computation")
 
 
 # ---------------------------------------------------------------------------------------- arcs
@@ -342,7 +345,8 @@ class ShootingNLP:
             names.extend([name] * k)
 
         e2 = (eps / Vs) ** 2
-        arr = ca.horzcat(*[Y[:3, i] - nodes[i + 1] for i in range(H)])
+        # arrival in units of Vs * tau_seed (its Jacobian in the scaled speeds is O(1)); 1e-6 ~ 0.1 mm here
+        arr = ca.horzcat(*[(Y[:3, i] - nodes[i + 1]) / float(Vs * self.ts[i]) for i in range(H)])
         add(ca.vec(arr), 0.0, 0.0, "arrival")
         lc, dc = [], []
         for i in range(H):
@@ -377,8 +381,9 @@ class ShootingNLP:
         J = ca.sum2(ca.sqrt(sp2 + e2)) if objective == "sum_speed" else ca.sum2(sp2)
         self.g_names = np.array(names)
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
-        opts = {"print_level": 0, "tol": 1e-7, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-5,
-                "acceptable_constr_viol_tol": 1e-5, "acceptable_iter": 3, "max_iter": int(max_iter),
+        opts = {"print_level": 0, "tol": 1e-7, "constr_viol_tol": 1e-7, "acceptable_tol": 1e-2,
+                "acceptable_constr_viol_tol": 1e-5, "acceptable_obj_change_tol": 1e-6, "acceptable_iter": 3,
+                "max_iter": int(max_iter),
                 "mu_strategy": "adaptive", "hessian_approximation": "limited-memory" if hessian == "limited-memory"
                 else "exact", "nlp_scaling_method": "gradient-based", "sb": "yes"}
         if hessian == "limited-memory":
@@ -495,8 +500,13 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
     if progress:
         from tqdm.auto import tqdm
         bar = tqdm(total=max_outer + 1, desc="refine", unit="pass", leave=False)
-    inf3 = np.full(3 * H, np.inf)
+    # speeds: components within twice the largest seed or escape speed; tof: a factor tof_box per pass
+    vmax = 2.0 * max(float(np.linalg.norm(V0, axis=1).max()),
+                     float(np.sqrt(np.max(2.0 * np.asarray(body.potential(P), float)))))
+    vbox = np.full(3 * H, vmax / Vs)
+    tof_box = 2.0
     converged, final_g, final_ok, retries = False, None, False, 0
+    fixed_stage = False  # the last solve: every node fixed, normals of the returned nodes
     outer = 0
     while True:
         final = outer >= max_outer or converged
@@ -515,7 +525,7 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
             # chord: the nodes are on the mesh, only the integration round-off is left as margin
             mh = None if mh_final is None else mh_final
             pv = nlp.pack_p(charts, fsteps, Nn, u2_at(P), planes, mh, tri)
-            ab_b = np.where(fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
+            ab_b = np.where(fixed[:, None] | fixed_stage, 0.0, 1.0) * np.ones((H + 1, 2))
         else:
             charts = np.zeros((H + 1, 17))
             for j in range(H + 1):
@@ -527,8 +537,10 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
             mh = None if max_hop is None else float(max_hop) - 2.0 * chart_tol - margin.max()
             pv = nlp.pack_p(charts, steps, Nn, u2_at(P), planes, mh)
             ab_b = np.where(fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
-        lbx = np.concatenate([-inf3, tlo / nlp.ts, -ab_b.reshape(-1)])
-        ubx = np.concatenate([inf3, thi / nlp.ts, ab_b.reshape(-1)])
+        lo_t = np.maximum(tlo, tau / tof_box) / nlp.ts
+        hi_t = np.minimum(thi, tau * tof_box) / nlp.ts
+        lbx = np.concatenate([-vbox, lo_t, -ab_b.reshape(-1)])
+        ubx = np.concatenate([vbox, hi_t, ab_b.reshape(-1)])
         x0 = nlp.pack_x(V0, tau, np.zeros((H + 1, 2)))
         n_ev0, n_pr0, ge0, at0 = (nlp.arcs.n_eval, nlp.arcs.n_propagations, nlp.arcs.gravity_evaluations,
                                   nlp.arcs.time)
@@ -543,7 +555,8 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
         status = str(st.get("return_status", "unknown")) if err is None else f"exception: {err}"
         it = int(st.get("iter_count", 0))
         total_iter += it
-        rec = {"pass": outer, "final": final, "status": status, "iterations": it, "wall_time": wall,
+        rec = {"pass": outer, "final": final, "stage": ("fixed" if fixed_stage else "facet") if final else "chart",
+               "status": status, "iterations": it, "wall_time": wall,
                "callback_time": nlp.arcs.time - at0, "arc_evaluations": nlp.arcs.n_eval - n_ev0,
                "propagations": nlp.arcs.n_propagations - n_pr0,
                "gravity_evaluations": nlp.arcs.gravity_evaluations - ge0,
@@ -552,6 +565,12 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
         passes.append(rec)
         outer += 1
         ok = sol is not None and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        if sol is not None and not ok and not final and status in USABLE:
+            # a chart pass only has to bring the nodes closer: its last iterate is used when it is feasible
+            gv = np.asarray(sol["g"]).reshape(-1)
+            viol = float(np.max(np.maximum(nlp.lbg - gv, gv - nlp.ubg), initial=0.0))
+            rec["constraint_violation"] = viol
+            ok = viol < 1e-4
         if bar is not None:
             bar.update(1)
         if sol is None:
@@ -575,7 +594,18 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
                 rec["move"] = float(np.linalg.norm(Cp[free] - P[free], axis=1).max())
                 P[free] = Cp[free]
                 facet[free] = f
-            if not ok and retries < final_retries and max_hop is not None:
+            if ok and not fixed_stage and len(free) and not path.user_normals:
+                # the in-facet moves change the local normals of the cones: solve once more with the nodes
+                # fixed and the normals of the returned nodes, so every constraint holds where it is checked
+                N_new = local_normals(body.surface, P[free], body.normal_radius)
+                turn = float(np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", N_new, Nn[free]), -1, 1))).max())
+                rec["normal_turn_deg"] = turn
+                if turn > 1e-3:
+                    Nn[free] = N_new
+                    planes = _interior_planes(body, Ys, nlp)
+                    fixed_stage = True
+                    continue
+            if not ok and retries < final_retries and max_hop is not None and not fixed_stage:
                 # the projection lengthened a chord that sat on its bound: more margin, one more chart pass
                 chords = np.linalg.norm(np.diff(P, axis=0), axis=1)
                 margin = np.maximum(margin, chords - float(max_hop) + 2 * chart_tol)
