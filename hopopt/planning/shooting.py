@@ -71,8 +71,9 @@ class HopArcs:
     repeat the final position) and J (H, 6 + 3 (m_max - 1), 7).
     """
 
-    def __init__(self, body, m, rtol: float = 1e-8, method: str = "RK45"):
+    def __init__(self, body, m, rtol: float = 1e-8, method: str = "RK45", stm_rtol: float = 1e-4):
         self.body = body
+        self.stm_rtol = float(stm_rtol)
         self.m = np.asarray(m, dtype=int)
         self.H = len(self.m)
         self.K = int(self.m.max()) - 1
@@ -113,7 +114,7 @@ class HopArcs:
         ok = True
         for k in range(1, m + 1):
             tr = propagate(self.body, y[:3], y[3:], dt, stm=True, rtol=self.rtol, dense=False, method=self.method,
-                           first_step=self._h0[i] or None)
+                           first_step=self._h0[i] or None, stm_rtol=max(self.stm_rtol, self.rtol))
             self.n_propagations += 1
             self.gravity_evaluations += int(tr.gravity_evaluations)
             if not tr.success or not np.all(np.isfinite(tr.final_state)):

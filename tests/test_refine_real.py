@@ -1,0 +1,205 @@
+"""The Ipopt refinement (``refine_ipopt``, transcription "stm") on real bodies and its building blocks.
+
+* the shooting callback's Jacobian is the derivative of its arcs (finite differences);
+* the surface chart is exact inside the node's facet;
+* a failed refinement returns its seed;
+* Figure 6 (seeds 1, 2, 3) and Figure 7 (right, two waypoints) on the full Gaskell Itokawa model:
+  ``ea+refine`` returns the refined path, at most the EA's best and SCP's (0.5 %), and every
+  constraint holds on the exact field at the returned nodes;
+* a few seeded random start/goal pairs on itokawa_like, Gaskell Itokawa and Ryugu (the 60-pair
+  campaign is ``benchmarks/refine_campaign.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hopopt
+from hopopt import bodies
+from hopopt.planning.refine import refine_ipopt
+from hopopt.planning.shooting import HopArcs, chart, chart_point
+
+FIG6_START = [-144.0, 53.21, 84.67]
+FIG6_GOAL = [222.5, -49.89, 49.26]
+FIG7_START = [-239.4, 88.88, 17.58]
+FIG7_GOAL = [281.4, -10.15, 15.31]
+FIG7_WAYPOINTS = [[-64.27, -122.3, 40.22], [135.9, -40.59, 107.9]]
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture(scope="module")
+def bilobe():
+    return bodies.itokawa_like(subdivisions=3)
+
+
+def test_arcs_jacobian_matches_finite_differences(bilobe):
+    """d(interval end states)/d(r0, v0, tau) of the STM callback equals central differences."""
+    b = bilobe  # exact field: smooth, so central differences are accurate
+    r0 = b.closest_point([-150.0, 20.0, 60.0])[0]
+    r1 = b.closest_point([-120.0, 25.0, 70.0])[0]
+    h = hopopt.solve_hop(b, r0, r1, 1500.0)
+    arcs = HopArcs(b, [3], rtol=1e-11, stm_rtol=1e-9)
+    x = np.concatenate([r0, h.v0, [1500.0]])
+    Y, J = arcs.evaluate(x[:, None])
+    assert np.linalg.norm(Y[:3, 0] - r1) < 1e-2  # final position = the hop's target
+    steps = np.r_[np.full(3, 1e-2), np.full(3, 1e-5), [1e-1]]
+    fd = np.empty((Y.shape[0], 7))
+    for k in range(7):
+        e = np.zeros(7)
+        e[k] = steps[k]
+        arcs.clear()
+        yp, _ = arcs.evaluate((x + e)[:, None])
+        arcs.clear()
+        ym, _ = arcs.evaluate((x - e)[:, None])
+        fd[:, k] = (yp[:, 0] - ym[:, 0]) / (2 * steps[k])
+    scale = np.abs(J[0]).max(axis=0)
+    err = np.abs(J[0] - fd).max(axis=0) / scale
+    # columns d/dr0: the launch point is on the surface, where the field's gradient jumps (density), so the
+    # differences straddle two sides; d/dv0 and d/dtau are clean
+    assert err[:3].max() < 2e-4 and err[3:].max() < 1e-5, err
+    # the NLP's STM tolerance (1e-4, the state's step control) keeps 1e-4 of the Jacobian
+    loose = HopArcs(b, [3], rtol=1e-8)
+    _, J2 = loose.evaluate(x[:, None])
+    assert np.abs(J2[0] - J[0]).max(axis=0) / scale == pytest.approx(np.zeros(7), abs=1e-4)
+
+
+def test_chart_exact_inside_facet_and_smooth(bilobe):
+    """The node chart is the facet's plane near its point (on the mesh), a fitted quadratic farther out."""
+    p, _, f = bilobe.surface.closest(np.array([[30.0, 140.0, 20.0]]))
+    p, f = p[0], int(f[0])
+    n = bilobe.surface_normal(p)
+    ch = chart(bilobe, p, f, n, 20.0)
+    for a, b in ((1e-3, 0.0), (0.0, -1e-3), (5e-4, 5e-4)):
+        q = chart_point(ch, a, b)
+        assert abs(float(bilobe.signed_height(q))) < 1e-9
+    # farther out the chart follows the terrain (residual well below the move)
+    q = chart_point(ch, 6.0, 3.0)
+    assert abs(float(bilobe.signed_height(q))) < 0.05 * np.hypot(6.0, 3.0)
+
+
+def test_failed_refinement_returns_the_seed():
+    """An infeasible chord bound: success False, the reason named, the seed path returned unchanged."""
+    sphere = bodies.sphere(100.0, 4).with_gravity("point_mass")
+    V = sphere.mesh.vertices
+    u = V / np.linalg.norm(V, axis=1)[:, None]
+    j = int(np.argmin(abs(np.degrees(np.arccos(np.clip(u @ u[0], -1, 1))) - 40.0)))
+    mid = sphere.closest_point(0.5 * (V[0] + V[j]))[0]
+    nodes = np.stack([V[0], mid, V[j]])
+    res = refine_ipopt(sphere, nodes, [1500.0, 1500.0], max_hop=12.0, polish=False, verify=None, max_outer=1)
+    assert not res.success
+    assert res.stats["returned"] == "seed" and "seed returned" in res.message
+    assert np.array_equal(res.nodes, nodes)
+    assert res.total_dv == pytest.approx(res.stats["seed_dv"], rel=0, abs=0)
+    assert {v.hop for v in res.violations if v.name == "max_hop"} == {0, 1}
+
+
+def test_stats_and_hessian_options():
+    """Both Hessians reach the sphere's closed-form single-hop optimum; Ipopt statistics are reported per pass."""
+    sphere = bodies.sphere(100.0, 5).with_gravity("point_mass")
+    V = sphere.mesh.vertices
+    u = V / np.linalg.norm(V, axis=1)[:, None]
+    ang = np.arccos(np.clip(u @ u[0], -1, 1))
+    j = int(np.argmin(abs(np.degrees(ang) - 40.0)))
+    t = np.tan(ang[j] / 2)
+    ref = math.sqrt(sphere.gm / 100.0 * 2 * t / (1 + t))
+    for hess in ("gauss-newton", "limited-memory"):
+        res = refine_ipopt(sphere, V[[0, j]], [3000.0], normals=u[[0, j]], polish=False, verify=sphere, hessian=hess)
+        assert res.success, res.message
+        assert res.total_dv == pytest.approx(ref, rel=1e-6)
+        st = res.stats
+        assert st["hessian"] == hess and st["returned"] == "refined"
+        assert st["propagations"] > 0 and st["gravity_evaluations"] > 0 and st["arc_time"] > 0
+        for p in st["passes"]:
+            assert {"status", "iterations", "wall_time", "n_jac_g", "gravity_evaluations"} <= set(p)
+        assert (st["passes"][-1]["n_hess"] > 0) == (hess == "gauss-newton")
+    with pytest.raises(ValueError, match="hessian"):
+        refine_ipopt(sphere, V[[0, j]], [3000.0], hessian="bfgs")
+
+
+# ---------------------------------------------------------------------------------------- real bodies
+def _check_refined_plan(plan, body, max_hop):
+    """ea+refine returned its refined path, and every constraint holds on the exact field at its nodes."""
+    assert plan.success, plan.message
+    rr = plan.stage_results["refine"]
+    assert rr.success and rr.stats["returned"] == "refined", rr.message
+    assert not plan.stage_results.get("refine_rejected"), plan.message
+    assert plan.refined_dv is not None and plan.refined_dv <= plan.search_dv
+    assert plan.total_dv <= plan.search_dv, (plan.total_dv, plan.search_dv)
+    assert "repaired" not in plan.message, plan.message  # the refined hops hold as they are
+    assert np.all(plan.chords <= max_hop * (1 + 1e-9))
+    for h in plan.hops:
+        assert h.fidelity.endswith("exact") and h.success
+        assert math.degrees(max(h.launch_angle, h.landing_angle)) <= 45.0
+        assert h.delta_v < h.escape_speed
+        assert h.clearance > 0
+    assert np.abs(body.signed_height(plan.nodes)).max() < 1e-3  # every node on the mesh
+    assert plan.margins["verify_miss"].max() <= 0.5  # independent re-propagation on the exact field
+    return rr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_figure6_ea_refine_on_gaskell_itokawa(itokawa_full, seed):
+    """Figure 6 (Delta = 50 m): the refined path is returned, no worse than the EA's best or SCP's (0.5 %)."""
+    from hopopt.planning.scp import refine_scp
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plan = hopopt.plan_path(itokawa_full, FIG6_START, FIG6_GOAL, max_hop=50.0, method="ea+refine", seed=seed,
+                                population=3, generations=2, inject=1)
+    _check_refined_plan(plan, itokawa_full, 50.0)
+    # SCP from the same EA seed with the options plan_path gives it (ea+scp)
+    best = plan.stage_results["ea"][0].best
+    mask = np.zeros(len(best.nodes), bool)
+    mask[[0, -1]] = True
+    scp = refine_scp(itokawa_full.fast, best.nodes, best.tofs, v0=np.array([e.v0 for e in best.edges]),
+                     waypoint_mask=mask, max_hop=50.0 * (1 - 1e-5), max_cone_deg=44.75, polish=False)
+    assert plan.refined_dv <= scp.total_dv * 1.005, (plan.refined_dv, scp.total_dv)
+    assert plan.total_dv <= scp.total_dv * 1.005, (plan.total_dv, scp.total_dv)
+
+
+@pytest.mark.slow
+def test_figure7_right_waypoints_refined(itokawa_full):
+    """Figure 7 (right): three legs through the two waypoints, refined (waypoints fixed), every check as above."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plan = hopopt.plan_path(itokawa_full, FIG7_START, FIG7_GOAL, waypoints=FIG7_WAYPOINTS, max_hop=50.0,
+                                method="ea+refine", seed=0, population=3, generations=1, inject=1)
+    _check_refined_plan(plan, itokawa_full, 50.0)
+    assert len(plan.legs) == 3
+    for (_, k), w in zip(plan.legs[:2], FIG7_WAYPOINTS, strict=True):
+        assert np.array_equal(plan.nodes[k], itokawa_full.closest_point(w)[0])
+
+
+def _campaign():
+    sys.path.insert(0, str(BENCH))
+    try:
+        import refine_campaign
+    finally:
+        sys.path.remove(str(BENCH))
+    return refine_campaign
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa_like", 1), ("itokawa", 0), ("ryugu", 0)])
+def test_campaign_pairs_refined(name, k):
+    """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
+    holds on the exact one and is cheaper than its EA seed."""
+    rc = _campaign()
+    body = rc.load_body(name)
+    if body is None:
+        pytest.skip(f"{name} shape model absent (set HOPOPT_DATA)")
+    rng = np.random.default_rng([0, rc.BODIES.index(name)])
+    a, b = rc.pairs(body, 2 * 20, 150.0, rng)[k]
+    plan, rr, _, _ = rc.run_case(body, a, b, seed=k, max_hop=50.0, population=2, generations=0)
+    assert rr is not None, plan.message
+    assert rr.success, rr.message
+    assert rr.total_dv <= rr.stats["seed_dv"]
+    assert max(rr.stats["verify_miss"]) <= 0.5
+    assert rr.stats["surface_residual"] < 1e-3
