@@ -922,7 +922,8 @@ def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, 
         for name, v, n in (("launch_cone", V0[i], normals[i]), ("landing_cone", -ends[i, 3:], normals[i + 1])):
             ang = float(np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1))))
             if not ang - max_cone_deg <= angle_tol_deg:
-                add(name, i, ang - max_cone_deg, "deg", f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
+                add(name, i, ang - max_cone_deg, "deg",
+                    f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
         if escape:
             sp = float(np.linalg.norm(V0[i]))
             if not sp - float(ve[i]) <= speed_tol:
@@ -1012,7 +1013,8 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
              "last_chart_residual": next((p.get("residual", 0.0) for p in reversed(passes) if not p["final"]), 0.0),
              "converged": out["converged"], "build_time": out["build_time"], "arc_time": out["arc_time"],
              "arc_evaluations": out["arc_evaluations"], "propagations": out["propagations"],
-             "gravity_evaluations": out["gravity_evaluations"], "iterations_per_pass": [p["iterations"] for p in passes]}
+             "gravity_evaluations": out["gravity_evaluations"],
+             "iterations_per_pass": [p["iterations"] for p in passes]}
     # checks at the returned nodes: the NLP's own field, then (verify) a re-propagation on the exact one
     Ys = out["arcs"]
     viol = list(pre)
