@@ -23,6 +23,7 @@ nav:
   - Concepts: concepts.md
   - Command line: cli.md
   - Examples: examples.md
+  - Multi-hop refinement: refinement.md
   - API:
       - Body: api/body.md
       - Built-in bodies: api/bodies.md
