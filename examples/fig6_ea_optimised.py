@@ -12,7 +12,8 @@ Usage::
 
     python examples/fig6_ea_optimised.py --out out/fig6                 # paper budget (hours under load)
     python examples/fig6_ea_optimised.py --fast --out out/fig6          # CI
-    python examples/fig6_ea_optimised.py --method ea+refine --out out/fig6
+    python examples/fig6_ea_optimised.py --method ea+refine --out out/fig6   # seed 0 refined by Ipopt
+    python examples/fig6_ea_optimised.py --method ea+refine --seeds 1 --generations 2 --population 3
 """
 
 from __future__ import annotations

@@ -203,3 +203,18 @@ def test_campaign_pairs_refined(name, k):
     assert rr.total_dv <= rr.stats["seed_dv"]
     assert max(rr.stats["verify_miss"]) <= 0.5
     assert rr.stats["surface_residual"] < 1e-3
+
+
+@pytest.mark.slow
+def test_fig6_example_ea_refine_finishes(tmp_path, itokawa_4k):
+    """``examples/fig6_ea_optimised.py --method ea+refine`` (4k model, one seed) finishes with a refined plan."""
+    import subprocess
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "fig6_ea_optimised.py"
+    res = subprocess.run([sys.executable, str(script), "--fast", "--method", "ea+refine", "--seeds", "1",
+                          "--generations", "1", "--population", "3", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=1200, env={**__import__("os").environ,
+                                                                             "MPLBACKEND": "Agg"})
+    assert res.returncode == 0, f"{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+    assert list(tmp_path.rglob("*.png"))
+    assert "EA path" not in res.stdout, res.stdout  # not the fallback to the EA's path

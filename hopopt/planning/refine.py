@@ -6,7 +6,19 @@ paper (Kalita & Thangavelautham, "Motion planning", Eqs. 9-10) minimises the
 summed launch speed sum |v0_i| subject to the hop constraints: launch and
 landing inside a 45 deg cone about the local surface normal, launch below the
 escape speed, and (here) a chord of at most ``max_hop`` and a clearance above
-the terrain. :func:`refine_ipopt` solves that problem for all hops at once:
+the terrain. :func:`refine_ipopt` solves that problem for all hops at once.
+
+The default transcription, ``integrator="stm"`` (:mod:`hopopt.planning.shooting`,
+measurements in ``docs/refinement.md``): v0_i and tau_i per hop, each hop integrated
+over a few intervals by the compiled integrator with the variational equations (exact
+STM Jacobians in one CasADi callback), Gauss-Newton Hessian; free nodes in smooth
+surface charts with per-node trust boxes, projected onto the mesh after each pass,
+then a pass with every node inside its facet and one with the nodes fixed, so the
+constraints are checked (on the NLP's field and, ``verify="exact"``, re-propagated on
+the exact field) at the returned nodes; a failed refinement returns its seed.
+
+The earlier transcriptions stay for comparison (``integrator="rk4"``, ``"rk4_graph"``,
+``"cvodes"``):
 
 * per hop the launch velocity v0_i and tau_i are variables, and the arc is
   cut into ``n_intervals`` shooting intervals (states at the interval nodes
@@ -25,9 +37,10 @@ the terrain. :func:`refine_ipopt` solves that problem for all hops at once:
   interval nodes above the tangent plane of their closest facet by
   ``clearance_min``; objective sum sqrt(|v0|^2 + eps^2);
 * variables are scaled (positions by the body radius, speeds by the circular
-  speed, times by the seed's median tof);
-* finally every hop is re-solved with :func:`hopopt.hop.solve_hop` on the exact
-  field from the refined v0, so the returned hops are verified HopResults.
+  speed, times by the seed's median tof).
+
+With ``polish`` every returned hop is re-solved with :func:`hopopt.hop.solve_hop`
+on the exact field from the refined v0, so the returned hops are verified HopResults.
 
 :func:`hopopt.planning.scp.refine_scp` solves the same problem by successive
 convexification (cvxpy) and returns the same :class:`RefineResult`.
@@ -537,7 +550,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                  polish=True, integrator: str = "stm", n_substeps: int = 4, free_tof: bool = True,
                  tof_bounds=None, normals=None, surface_tol: float = 1e-3, max_outer: int | None = None,
                  polish_tol: float = 1e-3, speed_eps: float | None = None, angle_tol_deg: float = 0.1,
-                 max_iter: int = 500, node_step: float | None = None, pass_rtol: float = 1e-5,
+                 max_iter: int | None = None, node_step: float | None = None, pass_rtol: float = 1e-5,
                  hessian: str = "gauss-newton", rtol: float = 1e-8, final_rtol: float = 1e-9,
                  method: str = "RK45", tof_interval: float | None = None, move_tol: float = 0.01,
                  verify="exact", arrival_tol: float = 0.5, progress: bool = False) -> RefineResult:
@@ -559,8 +572,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         True for nodes that must stay where they are (first and last always).
     max_hop : float [m], optional
         Largest chord |r_{i+1} - r_i|.
-    n_intervals : int
-        Shooting intervals per hop.
+    n_intervals : int, optional
+        Shooting intervals per hop (default: ``"stm"`` from each hop's tof, see
+        ``tof_interval``; the others 12).
     max_cone_deg : float [deg]
         Launch and landing cone half-angle about the local normal.
     escape : bool
@@ -575,8 +589,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
     polish : bool or Body
         True: re-solve every hop with :func:`solve_hop` on ``body.exact``;
         a Body: on that body's field; False: no polish (``hops`` empty).
-    integrator : {"rk4", "rk4_graph", "cvodes"}
-        ``"rk4"``: fixed-step RK4 (``n_substeps`` steps per interval) of all
+    integrator : {"stm", "rk4", "rk4_graph", "cvodes"}
+        ``"stm"`` (default): the compiled adaptive integrator with its STM per
+        interval (:mod:`hopopt.planning.shooting`). ``"rk4"``: fixed-step RK4 (``n_substeps`` steps per interval) of all
         intervals in one NumPy callback whose Jacobian is the exact derivative
         of the discrete map (batched tensor evaluations); ``"rk4_graph"``: the
         same RK4 written as a CasADi graph around a batched gravity callback
@@ -591,8 +606,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         normals (as in :class:`HopResult`), updated when a node moves.
     surface_tol : float [m]
         Projection distance of the free nodes that ends the facet hand-over.
-    max_outer : int
-        Largest number of NLP solves (surface hand-over passes).
+    max_outer : int, optional
+        Largest number of surface hand-over passes (default 8; ``"stm"``: 3 chart passes, then the
+        facet and fixed-node passes).
     pass_rtol : float
         The passes also stop when the objective repeats that of one of the two
         previous passes to this relative tolerance.
@@ -605,8 +621,9 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
         Smoothing of |v0|; default 1e-4 times the circular speed.
     angle_tol_deg : float [deg]
         Cone excess of polished hops tolerated before it is reported.
-    max_iter : int
-        Ipopt iterations per pass.
+    max_iter : int, optional
+        Ipopt iterations per pass (default 100 for ``"stm"``, 500 for the others; a chart pass that
+        reaches it still moves the nodes when its last iterate is feasible).
     hessian : {"limited-memory", "gauss-newton"}
         ``integrator="stm"``: L-BFGS, or the exact Hessian of objective and constraints without
         the flow's second derivative.
@@ -651,10 +668,12 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: flo
                            polish=polish, free_tof=free_tof, tof_bounds=tof_bounds, normals=normals,
                            surface_tol=surface_tol, max_outer=3 if max_outer is None else max_outer,
                            polish_tol=polish_tol, speed_eps=speed_eps, angle_tol_deg=angle_tol_deg,
-                           max_iter=max_iter, node_step=node_step, pass_rtol=pass_rtol, hessian=hessian,
+                           max_iter=100 if max_iter is None else max_iter, node_step=node_step,
+                           pass_rtol=pass_rtol, hessian=hessian,
                            rtol=rtol, final_rtol=final_rtol, method=method, tof_interval=tof_interval,
                            move_tol=move_tol, verify=verify, arrival_tol=arrival_tol, progress=progress)
     max_outer = 8 if max_outer is None else max_outer
+    max_iter = 500 if max_iter is None else max_iter
     M = 12 if n_intervals is None else int(n_intervals)
     if M < 1:
         raise ValueError(f"n_intervals must be >= 1, got {n_intervals!r}")

@@ -525,6 +525,8 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
                     charts[j], tri[j], fsteps[j] = facet_chart(body, P[j], int(facet[j]))
             # chord: the nodes are on the mesh, only the integration round-off is left as margin
             mh = None if mh_final is None else mh_final
+            if fixed_stage and mh is not None:
+                mh = 1e3 * mh  # the chords are constants now (checked at the returned nodes); no bound to violate
             pv = nlp.pack_p(charts, fsteps, Nn, u2_at(P), planes, mh, tri)
             ab_b = np.where(fixed[:, None] | fixed_stage, 0.0, 1.0) * np.ones((H + 1, 2))
         else:
