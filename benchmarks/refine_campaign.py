@@ -136,6 +136,10 @@ def main(argv=None) -> int:
                 worse += 1
             if not rr.success:
                 reasons.append(f"pair {k}: {rr.message[:160]}")
+            tqdm.write(f"{name} pair {k}: {'ok' if rr.success else 'FAILED'}, {len(rr.tofs)} hops, "
+                       f"dv {rr.total_dv:.5f} "
+                       f"(seed {seed_dv:.5f}), EA {te:.1f} s, refine {tr:.1f} s", file=sys.stdout)
+            sys.stdout.flush()
             dv_seed.append(seed_dv)
             dv_ref.append(rr.total_dv)
             t_ref.append(tr)
