@@ -15,15 +15,18 @@ Transcription (per hop i, nodes r_j, j = 0 .. H):
 * nodes stay on the mesh by construction: node j is ``p_j + a t1 + b t2 + h(a, b) n`` in a chart
   about its current mesh point p_j, h the plane of p_j's facet plus a quadratic fitted to the mesh
   vertices around it (so the chart is exact inside the facet and smooth), with a trust box
-  |a|, |b| <= step_j. After each solve the chart points are projected onto the mesh (facet
-  hand-over), the distance is the pass's residual; a node's box halves when its residual exceeds
-  ``surface_tol`` and doubles when the box was active and the residual small;
-* a last solve with every node fixed at its projected mesh point (box 0) re-optimises v_i and
-  tau_i, so the returned path starts and lands exactly on mesh points and every constraint is
-  evaluated at the returned nodes (none is checked before the projection);
+  |a|, |b| <= step_j. After each solve (a chart pass) the chart points are projected onto the mesh
+  (facet hand-over), the distance is the pass's residual; a node's box shrinks to half its move when
+  its residual exceeds ``chart_tol`` and doubles when the box was active and the residual small;
+* then a facet pass (every free node inside its own facet: the chart is the facet's plane and three
+  linear constraints keep it in the triangle, so the chord bound is exact) and a fixed pass (nodes
+  fixed there, cone normals recomputed at them) re-optimise v_i and tau_i, so the returned path starts
+  and lands on mesh points and every constraint holds at the returned nodes (none is checked before
+  the projection);
 * constraints: arrival r_i(tau_i) = r_{i+1}; launch cone v.n_i >= cos(theta) sqrt(|v|^2 + eps^2),
   same for -v_f at n_{i+1} (smooth second-order-cone form, normals fixed per pass); escape
-  |v|^2 <= 2 U(p_i) (U at the pass's node); chord |r_{i+1} - r_i| <= max_hop - 2 surface_tol;
+  |v|^2 <= 2 U(p_i) (U at the pass's node); chord |r_{i+1} - r_i| <= max_hop - 2 chart_tol in the
+  chart passes, max_hop (1 - 2e-6) in the facet pass;
   clearance of the interior interval ends above the plane of their closest facet (planes from the
   previous pass); objective sum sqrt(|v_i|^2 + eps^2);
 * Hessian: ``"limited-memory"`` (L-BFGS) or ``"gauss-newton"``: the exact Hessian of the
