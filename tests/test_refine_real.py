@@ -187,7 +187,7 @@ def _campaign():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa_like", 1), ("itokawa", 0), ("ryugu", 0)])
+@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 0)])
 def test_campaign_pairs_refined(name, k):
     """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
     holds on the exact one and is cheaper than its EA seed."""

@@ -48,6 +48,8 @@ from ..geometry import local_normals
 log = logging.getLogger(__name__)
 
 HESSIANS = ("limited-memory", "gauss-newton")
+#: the facet and fixed passes may take this many times the chart passes' Ipopt iterations
+FINAL_ITER_FACTOR = 3
 #: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
 USABLE = ("Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small", "Maximum_CpuTime_Exceeded",
           "Maximum_WallTime_Exceeded", "Restoration_Failed", "Error_In_Step_Computation")
@@ -394,8 +396,13 @@ class ShootingNLP:
             opts["limited_memory_max_history"] = 25
         if ipopt_options:
             opts.update(ipopt_options)
-        self.solver = ca.nlpsol("refine_shooting", "ipopt", {"x": x, "p": p, "f": J, "g": ca.vertcat(*g)},
+        prob = {"x": x, "p": p, "f": J, "g": ca.vertcat(*g)}
+        self.solver = ca.nlpsol("refine_shooting", "ipopt", prob,
                                 {"ipopt": opts, "print_time": False, "error_on_fail": False})
+        # the facet and fixed passes decide what is returned: FINAL_ITER_FACTOR times the iterations
+        opts_final = dict(opts, max_iter=int(FINAL_ITER_FACTOR * opts["max_iter"]))
+        self.solver_final = ca.nlpsol("refine_shooting_final", "ipopt", prob,
+                                      {"ipopt": opts_final, "print_time": False, "error_on_fail": False})
         self.nodes_fn = ca.Function("nodes", [x, p], [ca.horzcat(*nodes)])
         self.Y_fn = ca.Function("arcs", [x, p], [Y])
         self.nx, self.np_ = nx, n_p
@@ -553,10 +560,11 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
         ts = time.perf_counter()
         err = None
         try:
-            sol = nlp.solver(x0=x0, p=pv, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+            solver = nlp.solver_final if final else nlp.solver
+            sol = solver(x0=x0, p=pv, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
         except (RuntimeError, ValueError) as exc:  # a propagation failed inside the callback
             sol, err = None, str(exc)
-        st = nlp.solver.stats()
+        st = (nlp.solver_final if final else nlp.solver).stats()
         wall = time.perf_counter() - ts
         status = str(st.get("return_status", "unknown")) if err is None else f"exception: {err}"
         it = int(st.get("iter_count", 0))
