@@ -10,7 +10,8 @@ Pipeline (each stage timed in ``PlanResult.timings``):
    (``method="ea"``, ``"ea+refine"``, ``"ea+scp"``), leg by leg through the waypoints;
 2. **refinement** (``"ea+refine"``: :func:`hopopt.planning.refine.refine_ipopt`,
    ``"ea+scp"``: :func:`hopopt.planning.scp.refine_scp`) of the EA's best path,
-   on the search body;
+   on the search body (``refine_ipopt`` checks its returned nodes on the search field and returns
+   the EA's path when it fails; the exact-field check is the final stage below);
 3. **final solve and verification** on the planning body: intermediate nodes
    are projected onto its mesh, each hop is solved again from the search
    launch velocity (on the fast field and polished on the exact one when the
