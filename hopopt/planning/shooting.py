@@ -314,7 +314,7 @@ class ShootingNLP:
         # parameters: charts (17 per node), node step scales (1), cone normals (3 per node), 2U per hop,
         # clearance planes (6 per interior point), chord bound
         n_ch = 17 * (H + 1)
-        n_p = n_ch + (H + 1) + 3 * (H + 1) + H + 6 * H * max(K, 1) + 1 + 9 * (H + 1)
+        n_p = n_ch + (H + 1) + 3 * (H + 1) + H + 6 * H * max(K, 1) + H + 9 * (H + 1)
         p = ca.MX.sym("p", n_p)
         o = 0
         CH = ca.reshape(p[o:o + n_ch], 17, H + 1)
@@ -327,8 +327,8 @@ class ShootingNLP:
         o += H
         PL = ca.reshape(p[o:o + 6 * H * max(K, 1)], 6, H * max(K, 1))
         o += 6 * H * max(K, 1)
-        MH = p[o]
-        o += 1
+        MH = p[o:o + H]  # chord bound per hop
+        o += H
         TRI = ca.reshape(p[o:o + 9 * (H + 1)], 9, H + 1)
         nodes, tri = [], []
         for j in range(H + 1):
@@ -368,7 +368,7 @@ class ShootingNLP:
         if max_hop is not None:
             self.chord_hops = [i for i in range(H) if not (self.fixed[i] and self.fixed[i + 1])]
             if self.chord_hops:
-                add(ca.vertcat(*[(ca.sumsqr(nodes[i + 1] - nodes[i]) - MH**2) / MH**2 for i in self.chord_hops]),
+                add(ca.vertcat(*[(ca.sumsqr(nodes[i + 1] - nodes[i]) - MH[i]**2) / MH[i]**2 for i in self.chord_hops]),
                     -ca.inf, 0.0, "max_hop")
         self.clear_idx = []
         if K > 0:
@@ -416,9 +416,9 @@ class ShootingNLP:
         pl[5] = 1.0
         if planes is not None:
             pl[:, :planes.shape[1]] = planes
-        mh = 1.0 if max_hop is None else float(max_hop)
+        mh = np.ones(self.H) if max_hop is None else np.broadcast_to(np.asarray(max_hop, float), (self.H,))
         return np.concatenate([np.asarray(charts).reshape(-1), np.asarray(steps, float),
-                               np.asarray(normals).reshape(-1), np.asarray(U2, float), pl.T.reshape(-1), [mh],
+                               np.asarray(normals).reshape(-1), np.asarray(U2, float), pl.T.reshape(-1), mh,
                                np.asarray(tri, float).reshape(-1)])
 
     def pack_x(self, V, T, AB):
@@ -547,7 +547,13 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
                     charts[j, 3:12] = np.eye(3).reshape(-1)
                 else:
                     charts[j] = chart(body, P[j], int(facet[j]), Nn[j], chart_radius(steps[j]))
-            mh = None if max_hop is None else float(max_hop) - 2.0 * chart_tol - margin.max()
+            mh = None
+            if max_hop is not None:
+                # chart passes keep 2 chart_tol of margin for the projection, but never below a chord the path
+                # already has (a seed on the bound would start infeasible)
+                cur = np.linalg.norm(np.diff(P, axis=0), axis=1)
+                mh = np.minimum(float(max_hop) * (1 - 2e-6),
+                                np.maximum(float(max_hop) - 2.0 * chart_tol - margin, cur))
             pv = nlp.pack_p(charts, steps, Nn, u2_at(P), planes, mh)
             ab_b = np.where(fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
         lo_t = np.maximum(tlo, tau / tof_box) / nlp.ts
