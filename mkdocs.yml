@@ -23,6 +23,7 @@ nav:
   - Concepts: concepts.md
   - Command line: cli.md
   - Examples: examples.md
+  - Multi-hop refinement: refinement.md
   - Reliability: reliability.md
   - EA convergence: ea_convergence.md
   - API:

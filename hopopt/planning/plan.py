@@ -10,7 +10,8 @@ Pipeline (each stage timed in ``PlanResult.timings``):
    (``method="ea"``, ``"ea+refine"``, ``"ea+scp"``), leg by leg through the waypoints;
 2. **refinement** (``"ea+refine"``: :func:`hopopt.planning.refine.refine_ipopt`,
    ``"ea+scp"``: :func:`hopopt.planning.scp.refine_scp`) of the EA's best path,
-   on the search body;
+   on the search body (``refine_ipopt`` checks its returned nodes on the search field and returns
+   the EA's path when it fails; the exact-field check is the final stage below);
 3. **final solve and verification** on the planning body: intermediate nodes
    are projected onto its mesh, each hop is solved again from the search
    launch velocity (on the fast field and polished on the exact one when the
@@ -405,6 +406,10 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, delta_r
         # a hair inside the bounds: the optimiser lands on them, the final re-solve must not cross them
         opts = dict(v0=s_v0, waypoint_mask=np.asarray(fixed), max_hop=hop_s * (1 - 1e-5),
                     max_cone_deg=45.0 - max(float(cone_margin_deg), REFINE_CONE_SLACK_DEG), polish=False)
+        if method == "ea+refine":
+            # the final stage below re-solves and verifies every hop on the exact field; the refinement checks
+            # its returned path on the search field only (an exact re-propagation here would cost as much again)
+            opts.update(verify=None, progress=progress)
         opts.update(refine_options or {})
         rr = refine_fn(search, s_nodes, s_tofs, **opts)
         timings["refine"] = time.perf_counter() - t0
