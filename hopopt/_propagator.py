@@ -20,13 +20,10 @@ from __future__ import annotations
 import ctypes
 import logging
 import weakref
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
-from . import _config
-from .gravity._build import load_library
+from . import _config, _native
 
 log = logging.getLogger(__name__)
 
@@ -50,21 +47,15 @@ _STATUS = {
 _c_double_p = ctypes.POINTER(ctypes.c_double)
 
 
-@lru_cache(maxsize=1)
-def _load():
-    lib = load_library("dop853", ("_dop853.c",), Path(__file__).resolve().parent)
+#: the one warning given when the native library cannot be loaded
+SCIPY_FALLBACK = ("hop arcs are integrated by SciPy's solve_ivp instead of the compiled DOP853 "
+                  "(~15-30 us of Python per right-hand side: several times slower per hop)")
+
+
+def _load() -> _native.Native | None:
+    lib = _native.get()
     if lib is None:
-        return None
-    vp, i64, dbl, cint = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
-    f = lib.hopopt_dop853
-    f.restype = cint
-    f.argtypes = [vp, vp, dbl, vp, vp, cint, vp, dbl, vp, vp, dbl, i64, i64, vp, vp]
-    r = lib.hopopt_rk45
-    r.restype = cint
-    r.argtypes = list(f.argtypes)
-    d = lib.hopopt_dop853_dense
-    d.restype = cint
-    d.argtypes = [vp, vp, dbl, vp, vp, i64, vp, vp, vp]
+        _native.warn_fallback(SCIPY_FALLBACK)
     return lib
 
 
@@ -128,10 +119,6 @@ class _Field:
 _FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _addr(lib, name: str) -> int:
-    return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-
-
 def compiled_field(model) -> _Field | None:
     """The compiled form of a gravity model, or ``None`` when it has none (SciPy path)."""
     lib = _load()
@@ -161,22 +148,22 @@ def _build_field(lib, model) -> _Field | None:
 
     if type(model) is PointMassGravity:
         ctx = _PointMassCtx(model.gm, (ctypes.c_double * 3)(*np.asarray(model.center, float)))
-        return _Field(_addr(lib, "hopopt_field_pointmass"), ctx)
+        return _Field(lib.address("hopopt_field_pointmass"), ctx)
     if type(model) is FastGravity:
         if model.on_inside != "fast":  # the fallback to the exact field lives in Python
             return None
-        ctx = _FastCtx(_addr(model._lib, "hopopt_fast_eval"), model.n_nodes, model._p_nodes, model._p_facets,
+        ctx = _FastCtx(model._lib.address("hopopt_fast_eval"), model.n_nodes, model._p_nodes, model._p_facets,
                        model.theta, model.order, model.grho, model._p_ctl, model._p_stats)
-        return _Field(_addr(lib, "hopopt_field_fast"), ctx)
+        return _Field(lib.address("hopopt_field_fast"), ctx)
     if type(model) is PolyhedralGravity:
         if model._lib is None:
             return None
         fn_, mesh = model._c_call
         nt = model.threads if model.threads > 0 else 1
-        ctx = _PolyCtx(_addr(model._lib, "hopopt_poly_eval"), *mesh, model.grho, nt,
+        ctx = _PolyCtx(model._lib.address("hopopt_poly_eval"), *mesh, model.grho, nt,
                        _config.GRAVITY_LONG_DOUBLE_FACTOR * model.radius,
                        _config.GRAVITY_MULTIPOLE_FACTOR * model.radius)
-        return _Field(_addr(lib, "hopopt_field_exact"), ctx, keep=(model._c_arrays,))
+        return _Field(lib.address("hopopt_field_exact"), ctx, keep=(model._c_arrays,))
     return None
 
 

@@ -317,17 +317,17 @@ def test_bad_options_raise(itokawa_1k, kw, msg):
         FastGravity(itokawa_1k, **kw)
 
 
-def test_no_compiler_is_a_clear_error(itokawa_1k, monkeypatch):
-    from hopopt.gravity import fast as fast_mod
+def test_no_native_library_is_a_clear_error(itokawa_1k, monkeypatch):
+    from hopopt import _native
 
-    monkeypatch.setenv("HOPOPT_NO_COMPILE", "1")
-    fast_mod._load.cache_clear()
+    monkeypatch.setenv("HOPOPT_NO_NATIVE", "1")
+    _native.reset()
     try:
-        with pytest.raises(RuntimeError, match="C compiler"):
+        with pytest.raises(RuntimeError, match="native library.*with_gravity\\('exact'\\)"):
             FastGravity(itokawa_1k)
     finally:
-        monkeypatch.delenv("HOPOPT_NO_COMPILE")
-        fast_mod._load.cache_clear()
+        monkeypatch.delenv("HOPOPT_NO_NATIVE")
+        _native.reset()
     assert FastGravity(itokawa_1k).name == "fast"
 
 

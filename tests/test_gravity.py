@@ -556,24 +556,24 @@ def test_non_finite_point_raises_value_error(cube, bad):
         f(bad)
 
 
-def test_without_a_compiler_falls_back_to_numpy_with_a_warning(monkeypatch):
-    """No C compiler: the exact field warns once, runs on NumPy and gives the compiled values."""
-    from hopopt.gravity import _build
+def test_without_the_native_library_falls_back_to_numpy_with_a_warning(monkeypatch):
+    """No native library: the exact field warns once, runs on NumPy and gives the compiled values."""
+    from hopopt import _native
     from hopopt.gravity.polyhedral import PolyhedralGravity
 
     b = bodies.ellipsoid(120.0, 80.0, 60.0, subdivisions=2)
     pts = np.array([[200.0, 10.0, -5.0], [30.0, 20.0, 10.0], [0.0, 0.0, 90.0]])
     ref = PolyhedralGravity(b.mesh.vertices, b.mesh.faces, b.density).evaluate(pts, True)
-    monkeypatch.setenv("HOPOPT_NO_COMPILE", "1")
-    _build.load_kernel.cache_clear()
+    monkeypatch.setenv("HOPOPT_NO_NATIVE", "1")
+    _native.reset()
     try:
-        with pytest.warns(RuntimeWarning, match="no C compiler"):
+        with pytest.warns(RuntimeWarning, match="NumPy path.*HOPOPT_NO_NATIVE"):
             model = PolyhedralGravity(b.mesh.vertices, b.mesh.faces, b.density)
         assert model.backend == "numpy"
         got = model.evaluate(pts, True)
     finally:
-        monkeypatch.delenv("HOPOPT_NO_COMPILE")
-        _build.load_kernel.cache_clear()
+        monkeypatch.delenv("HOPOPT_NO_NATIVE")
+        _native.reset()
     # components that vanish by symmetry are compared at the scale of the largest one
     np.testing.assert_allclose(got.acceleration, ref.acceleration, rtol=1e-12,
                                atol=1e-12 * np.abs(ref.acceleration).max())

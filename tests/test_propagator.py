@@ -87,13 +87,27 @@ def test_constant_disturbance_matches_callable(like):
     assert np.linalg.norm(c.final_state[:3] - b.final_state[:3]) > 1e-4  # the disturbance acts
 
 
-def test_record_buffer_grows_for_long_arcs(pm_body):
+def test_record_buffer_grows_for_long_arcs(pm_body, monkeypatch):
+    """An arc with more steps than the first record buffer holds is integrated again with room for all of
+    them: exactly the arc of a run whose buffer never filled, and SciPy's answer."""
+    import hopopt._propagator as prop
+
     r0, v0 = np.array([260.0, 0.0, 30.0]), np.array([0.0, 0.09, 0.0])
     a = propagate(pm_body, r0, v0, 40 * 3600.0, rtol=1e-12, engine="scipy")
     b = propagate(pm_body, r0, v0, 40 * 3600.0, rtol=1e-12, engine="compiled")
-    assert len(b.t) > 300  # more steps than the first record buffer holds
-    assert len(b.t) == len(a.t)
-    np.testing.assert_allclose(b.final_state, a.final_state, rtol=1e-9, atol=1e-8)
+    assert len(b.t) - 1 > prop.propagate_compiled.__kwdefaults__["cap"]  # more steps than the first buffer
+    big = prop.propagate_compiled
+    monkeypatch.setattr(prop, "propagate_compiled", lambda *a_, **k: big(*a_, **{**k, "cap": 1 << 14}))
+    c = propagate(pm_body, r0, v0, 40 * 3600.0, rtol=1e-12, engine="compiled")
+    np.testing.assert_array_equal(b.t, c.t)
+    np.testing.assert_array_equal(b.final_state, c.final_state)
+    # the same algorithm as SciPy's: the step counts differ by round-off only (the C and NumPy sums of the
+    # error estimate differ by ~1e-7 relative, which can add or drop a step over ~1,300; the exact count is
+    # an implementation detail of SciPy's version), and the arcs agree to 1e-9 of the position and velocity
+    # after 40 h (with one step more or less they differ by ~8e-10)
+    assert abs(len(b.t) - len(a.t)) <= 0.005 * len(a.t)
+    for part in (slice(0, 3), slice(3, 6)):
+        assert np.linalg.norm(b.final_state[part] - a.final_state[part]) < 1e-9 * np.linalg.norm(a.final_state[part])
 
 
 def test_evaluations_are_counted(like):

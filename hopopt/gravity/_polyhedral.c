@@ -1,5 +1,5 @@
 /* Compiled path of hopopt's polyhedral gravity (see polyhedral.py).
- * Built on first use with the system C compiler and cached on disk.
+ * Built at install time (setup.py, one library per vector variant; see _native.py).
  * The per-vertex terms (r_i, |r_i|) are computed once and shared by the
  * edges and facets that use them. */
 #include <math.h>

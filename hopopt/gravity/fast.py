@@ -74,19 +74,16 @@ wrongly shaped input raises ``ValueError``.
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import math
 import os
 import threading
 import time
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
-from .. import _config
-from ._build import load_library
+from .. import _config, _native
 from .model import GravityEval, GravityModel
 
 log = logging.getLogger(__name__)
@@ -112,20 +109,13 @@ _MAX_DEPTH = 200  # the C traversal stack holds 256 nodes
 
 
 
-@lru_cache(maxsize=1)
-def _load():
-    lib = load_library("fast", ("_fast.c", "_mvec.h"))
-    if lib is None:
-        return None
-    f = lib.hopopt_fast_eval
-    f.restype = ctypes.c_int64
-    f.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p,
-                  ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_void_p, ctypes.c_int,
-                  ctypes.c_void_p, ctypes.c_void_p]
-    b = lib.hopopt_fast_build
-    b.restype = ctypes.c_int
-    b.argtypes = [ctypes.c_int64] + [ctypes.c_void_p] * 5 + [ctypes.c_int, ctypes.c_void_p]
-    return lib
+def _load() -> _native.Native:
+    """The native library, or a clear error: the fast field has no slower twin (use the exact field)."""
+    try:
+        return _native.library()
+    except _native.NativeLibraryError as exc:
+        raise _native.NativeLibraryError(f"the fast gravity field needs hopopt's native library; use "
+                                         f"body.with_gravity('exact') instead, or fix this: {exc}") from None
 
 
 # ---------------------------------------------------------------------------------------------- tree
@@ -274,9 +264,6 @@ class FastGravity(GravityModel):
             raise ValueError(f"on_inside={on_inside!r}: use 'exact' (fall back to the exact field), 'fast' "
                              "(the tree, as outside) or 'raise'")
         self._lib = _load()
-        if self._lib is None:
-            raise RuntimeError("the fast gravity field needs a C compiler (none found, or HOPOPT_NO_COMPILE set); "
-                               "use body.with_gravity('exact') instead")
         t0 = time.perf_counter()
         self.theta, self.order, self.leaf_size, self.on_inside = theta, int(order), int(leaf_size), on_inside
         self.eps = eps
@@ -333,8 +320,6 @@ class FastGravity(GravityModel):
     def __setstate__(self, state):
         self.__dict__.update(state)
         self._lib = _load()
-        if self._lib is None:  # pragma: no cover
-            raise RuntimeError("the fast gravity field needs a C compiler to be rebuilt after unpickling")
         self._bind()
 
     @property

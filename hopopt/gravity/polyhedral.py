@@ -2,12 +2,13 @@
 
 Three numeric paths give the same field:
 
-* a compiled C kernel (``_polyhedral.c``), built on first use and cached, that
-  shares the per-vertex terms between edges and facets, evaluates atan2 and
-  log1p a SIMD vector at a time (glibc libmvec, no -ffast-math) and, for big
+* a compiled C kernel (``_polyhedral.c``, built when hopopt is installed, see
+  :mod:`hopopt._native`) that shares the per-vertex terms between edges and
+  facets, evaluates atan2 and log1p a SIMD vector at a time (glibc libmvec, no
+  -ffast-math; the vector width is chosen for the running CPU) and, for big
   batches, uses all cores (see ``threads`` of :class:`PolyhedralGravity`);
-* a vectorised NumPy kernel, used when no C compiler is present (with a
-  warning) and in tests as a second implementation;
+* a vectorised NumPy kernel, used when the native library cannot be loaded
+  (with one warning) and in tests as a second implementation;
 * beyond :data:`~hopopt._config.GRAVITY_MULTIPOLE_FACTOR` circumscribing radii,
   the exterior multipole (mass, dipole, quadrupole) of the same polyhedron.
 
@@ -25,17 +26,14 @@ and compared with harmonic and mascon gravitation representations of asteroid
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import os
-import warnings
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
-from .. import _config
-from ._build import load_kernel
+from .. import _config, _native
 from .model import GravityEval, GravityModel
 
 log = logging.getLogger(__name__)
@@ -52,6 +50,8 @@ _PLANE_TOL = 1e-13
 #: fork/join can wait milliseconds for a descheduled thread (measured 0.9 ms
 #: serial vs 28 ms median on two threads for one 49k-facet point at load 10).
 PARALLEL_MIN_FACET_EVALS = 10_000_000
+#: the one warning given when the native library cannot be loaded
+NUMPY_FALLBACK = "the exact polyhedral field runs on its NumPy path, ~10x slower per point than the compiled kernel"
 
 
 @dataclass(frozen=True)
@@ -246,8 +246,9 @@ class PolyhedralGravity(GravityModel):
         Closed mesh with outward (counter-clockwise) winding.
     density : float [kg/m^3]
     backend : {"auto", "c", "numpy"}
-        ``"auto"`` uses the compiled kernel when a C compiler is available and
-        warns once when it is not.
+        ``"auto"`` uses the compiled kernel when hopopt's native library loads
+        and otherwise the NumPy path, with one warning per process; ``"c"``
+        raises :class:`~hopopt._native.NativeLibraryError` instead.
     threads : int or None
         OpenMP threads for the compiled kernel. Default (``None``, or
         ``$HOPOPT_THREADS``): one thread for single points and small batches,
@@ -268,12 +269,9 @@ class PolyhedralGravity(GravityModel):
             raise ValueError(f"backend={backend!r}: use 'auto', 'c' or 'numpy'")
         self._lib = None
         if backend in ("auto", "c"):
-            self._lib = load_kernel()
+            self._lib = _native.library() if backend == "c" else _native.get()
             if self._lib is None:
-                if backend == "c":
-                    raise RuntimeError("backend='c' but the C kernel could not be built (is a C compiler installed?)")
-                warnings.warn("no C compiler: polyhedral gravity uses the slower NumPy path",
-                              RuntimeWarning, stacklevel=2)
+                _native.warn_fallback(NUMPY_FALLBACK)
         self.backend = "c" if self._lib is not None else "numpy"
         #: doubles per SIMD vector in the compiled kernel's atan2/log1p passes (1: scalar)
         self.simd_width = int(self._lib.hopopt_vector_width()) if self._lib is not None else 1
@@ -349,9 +347,7 @@ class PolyhedralGravity(GravityModel):
         call; the mesh arrays never change, so their addresses are taken once
         (``_c_arrays`` keeps them alive).
         """
-        vp, i64, dbl, cint = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
-        proto = ctypes.CFUNCTYPE(cint, i64, vp, vp, i64, vp, i64, vp, vp, vp, i64, vp, vp, dbl, cint, cint, vp)
-        fn = proto(("hopopt_poly_eval", self._lib))
+        fn = self._lib.hopopt_poly_eval  # bound with untyped pointers (hopopt._native.ENTRY_POINTS)
         V, E, D, L, F, N = self._c_arrays
         mesh = (len(V) // 3, V.ctypes.data, len(L), E.ctypes.data, D.ctypes.data, L.ctypes.data,
                 len(F) // 3, F.ctypes.data, N.ctypes.data)
