@@ -2,10 +2,16 @@
 
 Units are SI (m, s, kg, rad) and vectors are in the body-fixed frame unless a
 name says otherwise.
+
+``import hopopt`` is light: :class:`Body`, :class:`MeshError` and :mod:`hopopt.bodies`
+are imported at once; every other name of :data:`__all__` (the solvers, their result
+and error types, and the subpackages ``swarm``, ``campaigns``, ``localization``,
+``dynamics``, ``lambert``, ``plot``, ...) is imported on first use.
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 
 from . import bodies
@@ -13,16 +19,39 @@ from .body import Body, MeshError
 
 __version__ = "0.1.0"
 
-__all__ = ["Body", "MeshError", "bodies", "__version__", "solve_hop", "HopResult", "plan_path", "PlanResult"]
+#: name -> module that defines it (relative), imported on first attribute access
+_LAZY = {
+    # solvers
+    "solve_hop": ".hop", "plan_path": ".planning", "propagate": ".dynamics",
+    # results
+    "HopResult": ".hop", "PlanResult": ".planning", "Trajectory": ".dynamics", "SwarmResult": ".swarm",
+    "ReachabilityResult": ".campaigns", "DispersionResult": ".campaigns", "ICPResult": ".localization",
+    "TrackResult": ".localization", "RRTResult": ".planning.rrt", "EAResult": ".planning.evolution",
+    "RefineResult": ".planning.refine",
+    # errors
+    "HopError": ".hop", "LambertError": ".lambert", "ShapeFormatError": ".io.shapes",
+    "ResultFileError": ".io.results", "NativeLibraryError": "._native",
+}
+#: subpackages and modules reachable as attributes (``hopopt.swarm.deploy(...)`` after ``import hopopt``)
+_SUBMODULES = ("campaigns", "data", "dynamics", "geometry", "gravity", "hop", "io", "lambert", "localization",
+               "planning", "plot", "swarm")
 
-# imported on first use (keeps ``import hopopt`` light)
-_LAZY = {"solve_hop": ".hop", "HopResult": ".hop", "plan_path": ".planning", "PlanResult": ".planning"}
+__all__ = ["Body", "MeshError", "bodies", "__version__", *_LAZY, *_SUBMODULES]
 
 
 def __getattr__(name):
     if name in _LAZY:
-        import importlib
-        return getattr(importlib.import_module(_LAZY[name], __name__), name)
-    raise AttributeError(f"module 'hopopt' has no attribute {name!r}")
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module 'hopopt' has no attribute {name!r}")
+    globals()[name] = value  # later look-ups skip __getattr__
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())

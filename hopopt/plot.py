@@ -513,14 +513,18 @@ def plot_convergence(plan, ax=None):
     return fig
 
 
-def save_figure(fig, path, *, dpi: int = 130, include_plotlyjs="cdn") -> Path:
+def save_figure(fig, path, *, dpi: int = 130, include_plotlyjs=True) -> Path:
     """Write a matplotlib figure (PNG/PDF/SVG) or a plotly figure (HTML) to ``path``; returns the path.
 
     Parameters
     ----------
-    include_plotlyjs : {"cdn", True}
-        Plotly HTML: load plotly.js from the CDN (small file) or embed it (works offline, ~4 MB).
+    include_plotlyjs : {True, "cdn"}
+        Plotly HTML: embed plotly.js (default: the file works offline and on closed operations
+        networks, ~4.7 MB) or load it from the plotly CDN when the page is opened (~10 kB file that
+        shows nothing without internet access).
     """
+    if include_plotlyjs not in (True, "cdn"):
+        raise ValueError(f"include_plotlyjs={include_plotlyjs!r}: use True (self-contained HTML) or 'cdn'")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if hasattr(fig, "write_html"):
