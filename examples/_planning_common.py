@@ -39,9 +39,31 @@ def load_bodies(fast: bool):
         return body, search, search.mesh, True
     except FileNotFoundError as exc:
         print(f"NOTICE: real Itokawa model not found ({exc}); using hopopt.bodies.itokawa_like instead "
-              "(the paper's points are snapped to its surface)", file=sys.stderr)
+              "(the paper's points are moved to its surface: see the NOTICE lines below)", file=sys.stderr)
         body = bodies.itokawa_like(subdivisions=3 if fast else 4)
         return body, body, body.mesh, False
+
+
+def paper_points(body, real: bool, **points):
+    """The paper's points (name=(3,) or list of (3,) [m]) on ``body``: unchanged on the Gaskell model; on the
+    itokawa_like fallback each is replaced by its nearest surface point of that body, with a NOTICE line
+    (the paper's points lie up to ~10 m inside or above it). Returns a dict of arrays in the same order."""
+    out = {}
+    for name, value in points.items():
+        arr = np.atleast_2d(np.asarray(value, dtype=float))
+        if not real:
+            moved = []
+            for i, p in enumerate(arr):
+                q = np.asarray(body.closest_point(p)[0], dtype=float).reshape(3)
+                d = float(np.linalg.norm(q - p))
+                side = "inside" if float(body.signed_height(p)) < 0 else "above"
+                label = name if len(arr) == 1 else f"{name}[{i}]"
+                print(f"NOTICE: {label} {np.round(p, 2).tolist()} of the paper is {d:.2f} m {side} the surface of "
+                      f"{body.name}; using its nearest surface point {np.round(q, 2).tolist()}")
+                moved.append(q)
+            arr = np.array(moved)
+        out[name] = arr if np.ndim(value) == 2 else arr[0]
+    return out
 
 
 def draw_mesh(ax, mesh, alpha=0.25):

@@ -23,7 +23,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _planning_common import FIG6_GOAL, FIG6_START, draw_mesh, draw_plan, load_bodies, save_fig, write_table  # noqa: E402
+from _planning_common import (  # noqa: E402
+    FIG6_GOAL,
+    FIG6_START,
+    draw_mesh,
+    draw_plan,
+    load_bodies,
+    paper_points,
+    save_fig,
+    write_table,
+)
 
 import hopopt  # noqa: E402
 
@@ -38,9 +47,10 @@ def main(argv=None):
     ap.add_argument("--eager", action="store_true", help="solve every tree edge (Figure 4 as written), not lazily")
     args = ap.parse_args(argv)
     body, search, mesh, real = load_bodies(args.fast)
+    pts = paper_points(body, real, start=FIG6_START, goal=FIG6_GOAL)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore" if real else "default")
-        plan = hopopt.plan_path(body, FIG6_START, FIG6_GOAL, max_hop=args.delta, method="rrt", seed=args.seed,
+        plan = hopopt.plan_path(body, pts["start"], pts["goal"], max_hop=args.delta, method="rrt", seed=args.seed,
                                 search_body=search, rrt_iterations=args.iterations, rrt_lazy=not args.eager,
                                 snap=not real, progress=True)
     print(plan.message)

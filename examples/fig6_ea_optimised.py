@@ -27,7 +27,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _planning_common import FIG6_GOAL, FIG6_START, draw_mesh, draw_plan, load_bodies, save_fig, write_table  # noqa: E402
+from _planning_common import (  # noqa: E402
+    FIG6_GOAL,
+    FIG6_START,
+    draw_mesh,
+    draw_plan,
+    load_bodies,
+    paper_points,
+    save_fig,
+    write_table,
+)
 
 import hopopt  # noqa: E402
 
@@ -48,6 +57,7 @@ def main(argv=None):
     gens = args.generations if args.generations is not None else (4 if args.fast else 50)
     pop = args.population or (4 if args.fast else 10)
     body, search, mesh, real = load_bodies(args.fast)
+    pts = paper_points(body, real, start=FIG6_START, goal=FIG6_GOAL)
     ex = None
     if args.workers > 0:
         from concurrent.futures import ProcessPoolExecutor
@@ -56,7 +66,7 @@ def main(argv=None):
     for s in range(seeds):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore" if real else "default")
-            p = hopopt.plan_path(body, FIG6_START, FIG6_GOAL, max_hop=args.delta[1], delta_range=tuple(args.delta),
+            p = hopopt.plan_path(body, pts["start"], pts["goal"], max_hop=args.delta[1], delta_range=tuple(args.delta),
                                  method=args.method if s == 0 else "ea", seed=s, search_body=search,
                                  population=pop, generations=gens, progress=True, executor=ex)
         print(f"seed {s}: {p.message}; timings {({k: round(v, 1) for k, v in p.timings.items()})}")

@@ -33,6 +33,7 @@ from _planning_common import (  # noqa: E402
     draw_mesh,
     draw_plan,
     load_bodies,
+    paper_points,
     save_fig,
     write_table,
 )
@@ -53,19 +54,21 @@ def main(argv=None):
     gens = args.generations if args.generations is not None else (2 if args.fast else 20)
     pop = args.population or (3 if args.fast else 10)
     body, search, mesh, real = load_bodies(args.fast)
+    pts = paper_points(body, real, start6=FIG6_START, goal6=FIG6_GOAL, start=FIG7_START, goal=FIG7_GOAL,
+                       waypoints=FIG7_WAYPOINTS)
     kw = dict(max_hop=args.delta, method=args.method, seed=args.seed, search_body=search, population=pop,
               generations=gens, progress=True, snap=not real)
-    left = hopopt.plan_path(body, FIG6_START, FIG6_GOAL, **kw)
+    left = hopopt.plan_path(body, pts["start6"], pts["goal6"], **kw)
     print("left:", left.message)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        right = hopopt.plan_path(body, FIG7_START, FIG7_GOAL, waypoints=FIG7_WAYPOINTS, **kw)
+        right = hopopt.plan_path(body, pts["start"], pts["goal"], waypoints=pts["waypoints"], **kw)
     for w in rec:
         print(f"warning: {w.message}")
     print("right:", right.message)
     fig = plt.figure(figsize=(13, 5.5))
     for k, (plan, title, wps) in enumerate(((left, "left: Delta = 50 m", ()),
-                                            (right, "right: two waypoints, Delta = 50 m", FIG7_WAYPOINTS))):
+                                            (right, "right: two waypoints, Delta = 50 m", pts["waypoints"]))):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         draw_mesh(ax, mesh)
         if plan.hops:
