@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from hopopt.data import data_dir
+
 EXAMPLES = sorted(p for p in (Path(__file__).resolve().parents[1] / "examples").glob("fig*.py"))
 
 
@@ -25,3 +27,5 @@ def test_example_fast_mode(script, tmp_path):
                          "MPLBACKEND": "Agg"})
     assert res.returncode == 0, f"{script.name} failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
     assert list(tmp_path.rglob("*.png")), f"{script.name} wrote no PNG into {tmp_path}"
+    if not (data_dir() / "itokawa").is_dir():  # no real model: the example says it ran on the built-in body
+        assert "itokawa_like" in res.stdout + res.stderr, f"{script.name} did not say it fell back to itokawa_like"

@@ -51,7 +51,8 @@ _PLANE_TOL = 1e-13
 #: serial vs 28 ms median on two threads for one 49k-facet point at load 10).
 PARALLEL_MIN_FACET_EVALS = 10_000_000
 #: the one warning given when the native library cannot be loaded
-NUMPY_FALLBACK = "the exact polyhedral field runs on its NumPy path, ~10x slower per point than the compiled kernel"
+NUMPY_FALLBACK = ("the exact polyhedral field runs on its NumPy path, ~10x slower for single points and ~20x for "
+                  "batches than the compiled kernel (itokawa_like, 5,120 facets)")
 
 
 @dataclass(frozen=True)

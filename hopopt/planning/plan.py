@@ -165,7 +165,8 @@ def _resolve_search_body(body, search_body):
             try:
                 return body.fast  # built once per body and shared with solve_hop's fast start
             except Exception as exc:  # noqa: BLE001 - optional module: fall back to the exact field
-                log.info("fast field unavailable (%s); searching on the exact field", exc)
+                warnings.warn(f"plan_path searches on the exact field, not the documented fast field, so the search "
+                              f"is ~10-50x slower: {exc}", RuntimeWarning, stacklevel=3)
         return body
     if isinstance(search_body, str):
         return body.fast if search_body == "fast" else body.with_gravity(search_body)
