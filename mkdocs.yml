@@ -20,6 +20,7 @@ exclude_docs: |
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Installing: install.md
   - Concepts: concepts.md
   - Command line: cli.md
   - Examples: examples.md
