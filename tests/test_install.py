@@ -245,3 +245,41 @@ def test_sdist_and_wheel_build_and_the_wheel_runs_from_another_folder(reference,
             ymm, zmm = "%ymm" in asm, "%zmm" in asm
             variant = lib.split("_native_")[1].split(".")[0]
             assert (ymm, zmm) == {"scalar": (False, False), "avx2": (True, False), "avx512": (True, True)}[variant], lib
+
+
+# ------------------------------------------------------------------------------------------ data folder, surface
+def test_data_folder_search_order(tmp_path, monkeypatch):
+    from hopopt import data
+
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg"))  # platformdirs' per-user folder on Linux
+    monkeypatch.setenv("HOPOPT_DATA", str(tmp_path / "env"))
+    assert data.data_dir() == tmp_path / "env"
+    monkeypatch.delenv("HOPOPT_DATA")
+    shared = (data.REPO_ROOT / ".." / "shared" / "data").resolve()
+    # no per-user folder: ../shared/data only from a source checkout, else the (absent) per-user folder
+    monkeypatch.setattr(data, "SOURCE_CHECKOUT", True)
+    assert data.data_dir() == (shared if shared.is_dir() else data.user_data_dir())
+    monkeypatch.setattr(data, "SOURCE_CHECKOUT", False)
+    assert data.data_dir() == data.user_data_dir() == tmp_path / "xdg" / "hopopt"
+    (tmp_path / "xdg" / "hopopt").mkdir(parents=True)
+    monkeypatch.setattr(data, "SOURCE_CHECKOUT", True)
+    assert data.data_dir() == tmp_path / "xdg" / "hopopt"  # an existing per-user folder wins over ../shared
+
+
+def test_public_surface_is_lazy_and_complete():
+    code = r"""
+import json, sys
+import hopopt
+before = {m for m in ("casadi", "cvxpy", "hopopt.swarm", "hopopt.plot", "hopopt.campaigns") if m in sys.modules}
+names = {n: type(getattr(hopopt, n)).__name__ for n in hopopt.__all__}
+print("RESULT " + json.dumps({"before": sorted(before), "names": names, "dir": dir(hopopt),
+                              "hop_error": hopopt.HopError.__mro__[1].__name__}))
+"""
+    got = _python(code, cwd="/")
+    assert got["before"] == [], got["before"]  # import hopopt stays light
+    for mod in ("swarm", "campaigns", "localization", "dynamics", "lambert", "plot"):
+        assert got["names"][mod] == "module" and mod in got["dir"], mod
+    for name in ("HopError", "HopResult", "PlanResult", "LambertError", "SwarmResult", "Trajectory",
+                 "NativeLibraryError"):
+        assert got["names"][name] == "type" and name in got["dir"], name
+    assert got["hop_error"] == "RuntimeError"
