@@ -40,3 +40,14 @@ def shared_data():
     if not d.exists():
         pytest.skip(f"HOPOPT_DATA folder {d} absent")
     return d
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``long`` (tens of minutes each) run only with ``HOPOPT_LONG_TESTS=1``: CI's whole run must
+    stay under 20 minutes, and their numbers are reproduced by the benchmark scripts they name."""
+    if os.environ.get("HOPOPT_LONG_TESTS") == "1":
+        return
+    skip = pytest.mark.skip(reason="long acceptance run: set HOPOPT_LONG_TESTS=1 to run it")
+    for item in items:
+        if "long" in item.keywords:
+            item.add_marker(skip)

@@ -128,6 +128,7 @@ def short_leg(itokawa_full):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_converge_variant_reaches_the_minimum_hop_count_on_every_seed(short_leg):
     """Same budget (N = 6, 8 generations): the paper's operators stay at 4 hops, the converge variant
     reaches 3 on both seeds, is cheaper, and its two seeds agree within 2 %; the best is monotone (elitism)."""

@@ -144,6 +144,7 @@ def _check_refined_plan(plan, body, max_hop):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_figure6_ea_refine_on_gaskell_itokawa(itokawa_full, seed):
     """Figure 6 (Delta = 50 m): the refined path is returned, no worse than the EA's best or SCP's (0.5 %)."""
@@ -165,6 +166,7 @@ def test_figure6_ea_refine_on_gaskell_itokawa(itokawa_full, seed):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_figure7_right_waypoints_refined(itokawa_full):
     """Figure 7 (right): three legs through the two waypoints, refined (waypoints fixed), every check as above."""
     with warnings.catch_warnings():
@@ -187,6 +189,7 @@ def _campaign():
 
 
 @pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 0)])
 def test_campaign_pairs_refined(name, k):
     """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
@@ -206,6 +209,7 @@ def test_campaign_pairs_refined(name, k):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_fig6_example_ea_refine_finishes(tmp_path, itokawa_4k):
     """``examples/fig6_ea_optimised.py --method ea+refine`` (4k model, one seed) finishes with a refined plan."""
     import subprocess
