@@ -156,6 +156,22 @@ def vector3(value, name: str, unit: str = "m") -> np.ndarray:
     return a
 
 
+def float_array(value, name: str, what: str, fix: str = "") -> np.ndarray:
+    """``value`` as a float64 array (no copy when it already is one), else ``ValueError``.
+
+    Strings are refused before NumPy sees them (``np.asarray("1e3", float)`` would parse one); anything NumPy
+    cannot convert gets ``"{name} must be {what}, got <type> <value>[; fix]"``. Shape and finiteness are the
+    caller's to check.
+    """
+    hint = f"; {fix}" if fix else ""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be {what}, got the string {_describe(value)}{hint}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {what}, got {type(value).__name__} {_describe(value)}{hint}") from None
+
+
 def as_points(r, name: str = "r") -> tuple[np.ndarray, bool]:
     """Return ``r`` as a C-contiguous (n, 3) float array and whether it was a single (3,) point.
 
@@ -164,13 +180,7 @@ def as_points(r, name: str = "r") -> tuple[np.ndarray, bool]:
     ValueError
         If ``r`` is not (3,) or (n, 3) numbers, or holds a NaN or infinity.
     """
-    if isinstance(r, (str, bytes)):
-        raise ValueError(f"{name} must be (3,) or (n, 3) numbers [m], got a string {_describe(r)}")
-    try:
-        a = np.asarray(r, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be (3,) or (n, 3) numbers [m], got {type(r).__name__} "
-                         f"{_describe(r)}") from None
+    a = float_array(r, name, "(3,) or (n, 3) numbers [m]")
     single = a.ndim == 1
     if single:
         a = a[None, :]

@@ -64,6 +64,7 @@ from scipy.spatial import cKDTree
 from .._validate import (
     as_points,
     choice,
+    float_array,
     in_range,
     nonnegative,
     nonnegative_int,
@@ -286,14 +287,8 @@ def _check_cloud(points, name: str) -> np.ndarray:
 
 
 def _check_transform(T) -> np.ndarray:
-    if isinstance(T, (str, bytes)):
-        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got the string {T!r}; pass a (4, 4) "
-                         "array, e.g. to_transform(R, t)")
-    try:
-        T = np.array(T, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"init must be a finite 4x4 homogeneous transform, got {type(T).__name__}; pass a (4, 4) "
-                         "array, e.g. to_transform(R, t)") from None
+    T = np.array(float_array(T, "init", "a finite 4x4 homogeneous transform",
+                             "pass a (4, 4) array, e.g. to_transform(R, t)"))
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         what = f"shape {T.shape}" if T.shape != (4, 4) else "non-finite entries"
         raise ValueError(f"init must be a finite 4x4 homogeneous transform, got {what}; pass a (4, 4) array, "

@@ -13,7 +13,7 @@ import logging
 import numpy as np
 import trimesh
 
-from .._validate import nonnegative, positive, real, vector3
+from .._validate import float_array, nonnegative, positive, real, vector3
 from .._validate import seed as _seed
 
 log = logging.getLogger(__name__)
@@ -44,14 +44,8 @@ def _intersector(mesh: trimesh.Trimesh):
 
 def _resolution(value) -> np.ndarray:
     """``resolution`` as a (2,) float array [rad] of positive steps: one number (both axes) or two."""
-    if isinstance(value, (str, bytes)):
-        raise ValueError(f"resolution must be one or two angular steps [rad], got the string {value!r}; pass "
-                         "floats in radians (Lidar.from_deg takes degrees)")
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"resolution must be one or two angular steps [rad], got {type(value).__name__} "
-                         f"{value!r}") from None
+    a = float_array(value, "resolution", "one or two angular steps [rad]",
+                    "pass floats in radians (Lidar.from_deg takes degrees)")
     if a.shape not in ((), (2,)):
         raise ValueError(f"resolution must be one number or (azimuth step, elevation step) [rad], got shape "
                          f"{a.shape}")
