@@ -200,6 +200,7 @@ def main(argv=None):
             lines.append(f"CLAIM {args.claim}: mean best at generation {tg} {100 * gain:.1f} % below the paper "
                          f"variant's (claimed >= {100 * args.min_gain:g} %) -> {'MET' if met else 'NOT MET'}")
     if args.refine:
+        from hopopt.planning.refine import RefineOptions
         from hopopt.planning.scp import refine_scp
         lines.append("")
         lines.append("SCP refinement of each run's best (search body, polish=False)")
@@ -210,7 +211,7 @@ def main(argv=None):
                 mask = np.zeros(len(b["nodes"]), bool)
                 mask[[0, -1]] = True
                 rr = refine_scp(body, b["nodes"], b["tofs"], v0=b["v0"], waypoint_mask=mask,
-                                max_hop=args.delta * (1 - 1e-5), polish=False)
+                                max_hop=args.delta * (1 - 1e-5), options=RefineOptions(polish=False))
                 dv.append(rr.total_dv if rr.success or np.isfinite(rr.total_dv) else np.inf)
             dv = np.array(dv)
             spread = dv / dv.min() - 1

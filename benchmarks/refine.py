@@ -16,6 +16,8 @@ import numpy as np  # noqa: E402
 
 from hopopt import bodies  # noqa: E402
 from hopopt.planning.refine import (  # noqa: E402
+    IpoptOptions,
+    RefineOptions,
     _cvodes_function,
     _rk4_callback_function,
     _rk4_function,
@@ -82,10 +84,12 @@ def main():
     ref45 = np.sqrt(b.gm / 100.0 * 2 * t / (1 + t))
     print(f"\n1 hop, phi {np.degrees(phi):.2f} deg, 45-deg cone active, closed form {ref45:.6f} m/s")
     print(f"{'method':14s} {'rel. error':>11s} {'iters':>6s} {'wall [s]':>9s}")
-    for name, f, kw in (("ipopt rk4", refine_ipopt, {}), ("ipopt rk4_graph", refine_ipopt, {"integrator": "rk4_graph"}),
-                        ("ipopt cvodes", refine_ipopt, {"integrator": "cvodes"}),
+    for name, f, kw in (("ipopt stm", refine_ipopt, {}),
+                        ("ipopt rk4", refine_ipopt, {"ipopt": IpoptOptions(integrator="rk4")}),
+                        ("ipopt rk4_graph", refine_ipopt, {"ipopt": IpoptOptions(integrator="rk4_graph")}),
+                        ("ipopt cvodes", refine_ipopt, {"ipopt": IpoptOptions(integrator="cvodes")}),
                         ("scp", refine_scp, {})):
-        r = f(b, V[[0, j]], [3000.0], normals=u[[0, j]], polish=b, **kw)
+        r = f(b, V[[0, j]], [3000.0], normals=u[[0, j]], options=RefineOptions(polish=b), **kw)
         print(f"{name:14s} {(r.total_dv - ref45) / ref45:11.2e} {r.iterations:6d} {r.wall_time:9.2f}")
 
     try:
@@ -106,8 +110,10 @@ def main():
           f"{sum(h.delta_v for h in seed):.5f} m/s (cones up to "
           f"{max(np.degrees(max(h.launch_angle, h.landing_angle)) for h in seed):.0f} deg)")
     print(f"{'method':14s} {'sum|v0| [m/s]':>14s} {'success':>8s} {'iters':>6s} {'wall [s]':>9s}")
-    for name, f in (("ipopt rk4", refine_ipopt), ("scp", refine_scp)):
-        r = f(ito, nodes, tofs, v0=v0, max_hop=80.0)
+    for name, f, kw in (("ipopt stm", refine_ipopt, {}),
+                        ("ipopt rk4", refine_ipopt, {"ipopt": IpoptOptions(integrator="rk4")}),
+                        ("scp", refine_scp, {})):
+        r = f(ito, nodes, tofs, v0=v0, max_hop=80.0, **kw)
         print(f"{name:14s} {r.total_dv:14.5f} {str(r.success):>8s} {r.iterations:6d} {r.wall_time:9.2f}")
 
 

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 import hopopt  # noqa: E402
 from hopopt import bodies  # noqa: E402
-from hopopt.planning.refine import refine_ipopt  # noqa: E402
+from hopopt.planning.refine import refine_ipopt, refine_keywords  # noqa: E402
 from hopopt.planning.scp import refine_scp  # noqa: E402
 
 VARIANTS = {
@@ -67,10 +67,10 @@ def main(argv=None) -> int:
         for name in args.variants:
             t0 = time.perf_counter()
             if VARIANTS[name] is None:
-                r = refine_scp(fast, nodes, tofs, **common)
+                r = refine_scp(fast, nodes, tofs, **refine_keywords(common, "scp"))
                 it, props, ok = r.iterations, "-", r.stats["status"]
             else:
-                r = refine_ipopt(fast, nodes, tofs, verify=None, **common, **VARIANTS[name])
+                r = refine_ipopt(fast, nodes, tofs, **refine_keywords({**common, "verify": None, **VARIANTS[name]}))
                 it, props, ok = r.iterations, str(r.stats["propagations"]), ("refined" if r.success else "SEED")
             wall = time.perf_counter() - t0
             rows.append((seed, name, len(tofs), float(np.linalg.norm(v0, axis=1).sum()), r.total_dv, wall, it, props,

@@ -5,7 +5,8 @@
   counted) or takes more than :data:`MAX_PARAMS` named parameters (``self``/``cls`` and the ``*args`` /
   ``**kwargs`` catch-alls not counted: ``**deprecated`` holds the old spellings for one release).
 * Each duplicated rule of the issue has one implementation: no ``_hop_admissible``, no worker body cache
-  keyed by ``id(body)``, one ``class Violation``, one off-surface policy, one ``HopLimits``.
+  keyed by ``id(body)``, one ``class Violation``, one off-surface policy, one ``HopLimits``, and the
+  rotating-frame equations of motion written only in ``dynamics/`` (no Coriolis term ``2 w v`` elsewhere).
 
 Functions in other helpers' files that still break a rule are listed in :data:`KNOWN` with the reason;
 the coordinator removes an entry when its owner's branch lands. A new offender fails the test, and so
@@ -28,8 +29,6 @@ KNOWN = {
     # helper "refine": options objects for the EA and the refiners are theirs
     "planning/evolution.py:evolve": "24 parameters (refine)",
     "planning/evolution.py:Evolver.__init__": "15 parameters (refine)",
-    "planning/refine.py:refine_ipopt": "224 lines, 35 parameters (refine)",
-    "planning/scp.py:refine_scp": "219 lines, 26 parameters (refine)",
     "planning/shooting.py:ShootingNLP.__init__": "112 lines, 18 parameters (refine)",
     "planning/shooting.py:solve_passes": "205 lines, 25 parameters (refine)",
 }
@@ -178,3 +177,74 @@ def test_no_recursive_solve_hop():
     tree = dict(_modules())["hop.py"]
     fn = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "solve_hop")
     assert not any(isinstance(n, ast.Call) and getattr(n.func, "id", None) == "solve_hop" for n in ast.walk(fn))
+
+
+#: modules that still write the rotating-frame equations of motion themselves -> who moves them onto
+#: hopopt.dynamics.eom (the coordinator removes an entry when that branch lands; same rule as KNOWN)
+KNOWN_EOM_COPIES = {
+    "escape.py": "escapes()' right-hand side (env18)",
+    "planning/shooting.py": "HopArcs._accel (ms13)",
+    "touchdown/settle.py": "the sliding phase's effective acceleration (env18)",
+}
+
+#: names a spin rate goes by in hopopt's code
+_SPIN = {"w", "omega", "spin", "spin_rate", "wz", "w_z"}
+
+
+def _factors(node):
+    """The factors of a product chain ``a * b * c`` (unary minus dropped)."""
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Mult):
+        return _factors(node.left) + _factors(node.right)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        return _factors(node.operand)
+    return [node]
+
+
+def coriolis_lines(tree) -> list[int]:
+    """Lines that write the Coriolis term: a product with the factor 2 and a spin rate (``2 * w * v[1]``,
+    ``-2 * w``, ``2 * body.spin_rate``) or 2 times a cross product (``2 * np.cross(omega, v)``)."""
+    out = []
+    for n in ast.walk(tree):
+        if not (isinstance(n, ast.BinOp) and isinstance(n.op, ast.Mult)):
+            continue
+        f = _factors(n)
+        two = any(isinstance(x, ast.Constant) and x.value in (2, 2.0) and not isinstance(x.value, bool) for x in f)
+        spin = any((isinstance(x, ast.Name) and x.id in _SPIN) or (isinstance(x, ast.Attribute) and x.attr in _SPIN)
+                   for x in f)
+        cross = any(isinstance(x, ast.Call) and getattr(x.func, "attr", getattr(x.func, "id", None)) == "cross"
+                    for x in f)
+        # 2 w alone (a matrix entry), 2 w v[i] (a component), or 2 (w x v); not 2 u w (a speed called w)
+        alone = len(f) == 2
+        component = any(isinstance(x, ast.Subscript) for x in f)
+        if two and ((spin and (alone or component)) or cross):
+            out.append(n.lineno)
+    return sorted(set(out))
+
+
+def _eom_copies() -> dict:
+    return {mod: lines for mod, tree in _modules() if not mod.startswith("dynamics/")
+            for lines in [coriolis_lines(tree)] if lines}
+
+
+def test_equations_of_motion_are_written_once():
+    """Only ``dynamics/`` (``eom.py``; ``_dop853.c`` is C) writes r'' = g - 2 w x v - w x (w x r): the refiners'
+    integrators and linearisations call :mod:`hopopt.dynamics.eom`."""
+    new = {m: v for m, v in _eom_copies().items() if m not in KNOWN_EOM_COPIES}
+    assert not new, f"modules writing the Coriolis term themselves (use hopopt.dynamics.eom): {new}"
+
+
+def test_known_eom_copies_still_exist():
+    gone = sorted(set(KNOWN_EOM_COPIES) - set(_eom_copies()))
+    assert not gone, f"remove from KNOWN_EOM_COPIES (gone now): {gone}"
+
+
+def test_the_coriolis_check_can_fail():
+    """It finds each way the term was written in refine.py and scp.py before issue 16, and not a centrifugal term."""
+    src = ("a = ca.vertcat(g[0, :] + 2 * w * v[1, :] + w * w * r[0, :], g[1, :] - 2 * w * v[0, :])\n"
+           "Cc = np.array([[0.0, 2 * w, 0.0], [-2 * w, 0.0, 0.0], [0.0, 0.0, 0.0]])\n"
+           "a = g - 2 * np.cross(omega, v)\n"
+           "c = 2.0 * body.spin_rate * v[0]\n"
+           "cent = w2 * np.array([r[0], r[1], 0.0]) + 2 * x + 2 * u * w / g_n\n")
+    assert coriolis_lines(ast.parse(src)) == [1, 2, 3, 4]
+    eom = (ROOT / "dynamics" / "eom.py").read_text(encoding="utf-8")
+    assert coriolis_lines(ast.parse(eom)), "the one statement itself is found"

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from hopopt import bodies
-from hopopt.planning.refine import RefineResult, Violation, refine_ipopt
+from hopopt.planning.refine import IpoptOptions, RefineOptions, RefineResult, Violation, refine_ipopt
 from hopopt.planning.scp import refine_scp
 
 R = 100.0
@@ -75,7 +75,7 @@ def test_ipopt_single_hop_closed_form(sphere, cone, which):
     ref = v_min(sphere.gm, phi) if which == "free" else v_cone45(sphere.gm, phi)
     if which == "free":  # the optimal launch angle 45 + phi/4 lies inside the cone
         assert 45 + np.degrees(phi) / 4 < cone - 2
-    res = refine_ipopt(sphere, nodes, [3000.0], max_cone_deg=cone, normals=radial, polish=sphere)
+    res = refine_ipopt(sphere, nodes, [3000.0], normals=radial, options=RefineOptions(max_cone_deg=cone, polish=sphere))
     assert isinstance(res, RefineResult)
     assert res.success, res.message
     assert res.total_dv == pytest.approx(ref, rel=1e-6)
@@ -105,8 +105,8 @@ def test_ipopt_two_hop_free_node_lens_tip(sphere):
     ax /= np.linalg.norm(ax)
     mid = (u0 * np.cos(phi / 2) + np.cross(ax, u0) * np.sin(phi / 2)) * R + 5 * ax  # symmetric, off the arc
     mid = sphere.closest_point(mid)[0]
-    res = refine_ipopt(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0], max_cone_deg=60.0,
-                       max_hop=delta, polish=sphere)
+    res = refine_ipopt(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0], max_hop=delta,
+                       options=RefineOptions(max_cone_deg=60.0, polish=sphere))
     assert res.success, res.message
     # facets sag ~1e-4 R below the sphere: the mesh optimum is within 1e-4 of the sphere's
     assert res.total_dv == pytest.approx(ref, rel=1e-4)
@@ -121,7 +121,7 @@ def test_ipopt_two_hop_free_node_lens_tip(sphere):
 
 def test_scp_single_hop_cone_active(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
-    res = refine_scp(sphere, nodes, [3000.0], normals=radial, polish=sphere)
+    res = refine_scp(sphere, nodes, [3000.0], normals=radial, options=RefineOptions(polish=sphere))
     assert res.success, res.message
     assert res.total_dv == pytest.approx(v_cone45(sphere.gm, phi), rel=1e-6)
     assert res.stats["status"] == "converged" and res.stats["accepted"] > 0
@@ -130,7 +130,7 @@ def test_scp_single_hop_cone_active(sphere):
 
 def test_scp_single_hop_free_cone(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
-    res = refine_scp(sphere, nodes, [3000.0], max_cone_deg=60.0, normals=radial, polish=sphere)
+    res = refine_scp(sphere, nodes, [3000.0], normals=radial, options=RefineOptions(max_cone_deg=60.0, polish=sphere))
     assert res.success, res.message
     assert res.total_dv == pytest.approx(v_min(sphere.gm, phi), rel=1e-6)
 
@@ -143,8 +143,8 @@ def test_scp_two_hop_free_node_lens_tip(sphere):
     ax = np.cross(u0, u1)
     ax /= np.linalg.norm(ax)
     mid = sphere.closest_point((u0 * np.cos(phi / 2) + np.cross(ax, u0) * np.sin(phi / 2)) * R + 5 * ax)[0]
-    res = refine_scp(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0], max_cone_deg=60.0,
-                     max_hop=2 * R * np.sin(theta_d / 2), polish=sphere)
+    res = refine_scp(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0], max_hop=2 * R * np.sin(theta_d / 2),
+                     options=RefineOptions(max_cone_deg=60.0, polish=sphere))
     assert res.success, res.message
     assert res.total_dv == pytest.approx(ref, rel=1e-4)
     assert abs(res.nodes[1] @ ax) < 0.2
@@ -170,7 +170,7 @@ def test_refinement_beats_perturbed_seed(sphere, method):
     chords = np.linalg.norm(np.diff(nodes, axis=0), axis=1)
     max_hop = 1.15 * chords.max()
     f = refine_ipopt if method == "ipopt" else refine_scp
-    res = f(sphere, nodes, tofs, max_hop=max_hop, polish=sphere)
+    res = f(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=sphere))
     assert res.success, res.message
     assert res.total_dv < 0.97 * res.stats["seed_dv"]
     assert len(res.hops) == 3
@@ -185,7 +185,8 @@ def test_refinement_beats_perturbed_seed(sphere, method):
 def test_waypoint_stays_fixed(sphere):
     nodes, tofs = _perturbed_path(sphere, 3, seed=11)
     mask = np.array([True, True, False, True])
-    res = refine_scp(sphere, nodes, tofs, waypoint_mask=mask, polish=False, max_hop=80.0, max_iter=8)
+    res = refine_scp(sphere, nodes, tofs, waypoint_mask=mask, max_hop=80.0,
+                     options=RefineOptions(polish=False, max_iter=8))
     assert res.hops == []
     assert np.array_equal(res.nodes[1], nodes[1])
     assert not np.array_equal(res.nodes[2], nodes[2])
@@ -195,7 +196,8 @@ def test_waypoint_stays_fixed(sphere):
 def test_squared_objective_same_single_hop_optimum(sphere, method):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
     f = refine_ipopt if method == "ipopt" else refine_scp
-    res = f(sphere, nodes, [3000.0], normals=radial, polish=sphere, objective="sum_speed_squared")
+    res = f(sphere, nodes, [3000.0], normals=radial,
+            options=RefineOptions(polish=sphere, objective="sum_speed_squared"))
     assert res.success, res.message
     assert res.total_dv == pytest.approx(v_cone45(sphere.gm, phi), rel=1e-6)
 
@@ -205,7 +207,7 @@ def test_fixed_tof(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
     free = v_cone45(sphere.gm, phi)
     for f in (refine_ipopt, refine_scp):
-        res = f(sphere, nodes, [3000.0], free_tof=False, normals=radial, polish=sphere)
+        res = f(sphere, nodes, [3000.0], normals=radial, options=RefineOptions(free_tof=False, polish=sphere))
         assert res.success, res.message
         assert res.tofs[0] == 3000.0 and res.hops[0].tof == 3000.0
         assert res.total_dv > free * (1 + 1e-3)
@@ -214,7 +216,7 @@ def test_fixed_tof(sphere):
 
 def test_infeasible_fixed_nodes_named(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
-    res = refine_ipopt(sphere, nodes, [2000.0], max_hop=30.0, polish=sphere, normals=radial)
+    res = refine_ipopt(sphere, nodes, [2000.0], max_hop=30.0, normals=radial, options=RefineOptions(polish=sphere))
     assert not res.success
     names = {(v.name, v.hop, v.stage) for v in res.violations}
     assert ("max_hop", 0, "input") in names
@@ -227,7 +229,7 @@ def test_infeasible_free_node_ipopt_reports(sphere):
     nodes, radial, phi = vertex_pair(sphere, 40.0)
     mid = sphere.closest_point(0.5 * (nodes[0] + nodes[1]))[0]
     res = refine_ipopt(sphere, np.stack([nodes[0], mid, nodes[1]]), [1500.0, 1500.0], max_hop=12.0,
-                       polish=sphere, max_outer=1)
+                       options=RefineOptions(polish=sphere), ipopt=IpoptOptions(max_outer=1))
     assert not res.success
     assert "Infeasible" in res.stats["status"]
     hit = {v.hop for v in res.violations if v.name == "max_hop" and v.stage == "nlp"}
@@ -243,11 +245,11 @@ def test_bad_input(sphere):
     with pytest.raises(ValueError, match="off the surface"):
         refine_scp(sphere, np.stack([nodes[0], nodes[1] * 1.5]), [1000.0])
     with pytest.raises(ValueError, match="max_cone_deg"):
-        refine_ipopt(sphere, nodes, [1000.0], max_cone_deg=95)
+        refine_ipopt(sphere, nodes, [1000.0], options=RefineOptions(max_cone_deg=95))
     with pytest.raises(ValueError, match="objective"):
-        refine_scp(sphere, nodes, [1000.0], objective="time")
+        refine_scp(sphere, nodes, [1000.0], options=RefineOptions(objective="time"))
     with pytest.raises(ValueError, match="integrator"):
-        refine_ipopt(sphere, nodes, [1000.0], integrator="euler")
+        refine_ipopt(sphere, nodes, [1000.0], ipopt=IpoptOptions(integrator="euler"))
 
 
 @pytest.mark.slow

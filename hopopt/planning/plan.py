@@ -564,8 +564,10 @@ def _refine_stage(pb: _Problem, s: _Search, path: _Path) -> tuple[_Path, float |
         # the final stage re-solves and verifies every hop on the exact field; the refinement checks
         # its returned path on the search field only (an exact re-propagation here would cost as much again)
         opts.update(verify=None, progress=pb.progress)
-    opts.update(pb.refine or {})
-    rr = _refiner(pb.method)(s.body, path.nodes, path.tofs, **opts)
+    from .refine import refine_keywords
+
+    kw = refine_keywords(pb.refine or {}, "ipopt" if pb.method == "ea+refine" else "scp", defaults=opts)
+    rr = _refiner(pb.method)(s.body, path.nodes, path.tofs, **kw)
     pb.timings["refine"] = time.perf_counter() - t0
     pb.stage["refine"] = rr
     worst = max((abs(float(v.amount)) for v in rr.violations), default=0.0)
@@ -760,8 +762,12 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, method:
     ea : EAOptions or dict, optional
         The evolutionary optimiser: population, generations, injection, Delta range, more ``evolve`` options.
     refine : dict, optional
-        Keyword arguments of the refinement function (``"ea+refine"``: :func:`~hopopt.planning.refine.refine_ipopt`,
-        ``"ea+scp"``: :func:`~hopopt.planning.scp.refine_scp`).
+        Settings of the refinement function (``"ea+refine"``: :func:`~hopopt.planning.refine.refine_ipopt`,
+        ``"ea+scp"``: :func:`~hopopt.planning.scp.refine_scp`), flat by field name (``{"max_iter": 50,
+        "n_intervals": 2}``) or as its options objects (``{"options": RefineOptions(...), "ipopt":
+        IpoptOptions(...)}``); :func:`hopopt.planning.refine.refine_keywords` sorts them. plan_path's own
+        defaults for it (the cone limit less the search margin, no polish, the search field's checks only)
+        yield to both, an options object counting as the whole choice for its fields.
     verify : VerifyOptions or dict, optional
         The final stage: verification body and tolerance, the points' ``surface_tol`` and ``snap``.
     progress : bool

@@ -40,12 +40,29 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..dynamics import propagate
+from .._validate import options_object
+from ..dynamics import eom, propagate
 from ..geometry import local_normals
-from .refine import RefineResult, Violation, _check_common, _finish, _plane_basis, _polish_body, _prepare, _tof_limits
+from ._paths import (
+    RefineOptions,
+    RefineResult,
+    Violation,
+    _check_common,
+    _finish,
+    _fixed_chord_violations,
+    _fold_options,
+    _plane_basis,
+    _polish_body,
+    _prepare,
+    _signature_with_deprecated,
+    _tof_limits,
+)
+
+__all__ = ["SCPOptions", "refine_scp"]
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +76,7 @@ def _linearise(body, P, V0, tau, rtol):
         if not tr.success:
             raise RuntimeError(f"hop {i}: propagation failed: {tr.message}")
         xf = tr.final_state
-        g = body.acceleration(xf[:3])
-        a = np.array([g[0] + 2 * w * xf[4] + w * w * xf[0], g[1] - 2 * w * xf[3] + w * w * xf[1], g[2]])
+        a = eom.acceleration(xf[:3], xf[3:], body.acceleration(xf[:3]), w)
         out.append((xf, tr.stm, a))
     return out
 
@@ -69,43 +85,299 @@ def _misses(lin, P):
     return np.stack([lin[i][0][:3] - P[i + 1] for i in range(len(lin))])
 
 
-def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float | None = None,
-               max_cone_deg: float = 45.0, escape: bool = True, clearance_min: float = 0.0,
-               objective: str = "sum_speed", polish=True, free_tof: bool = True, tof_bounds=None,
-               normals=None, surface_tol: float = 1e-3, max_iter: int = 60, miss_tol: float = 1e-4,
-               cost_rtol: float = 1e-8, trust0: float = 0.3, penalty: float | None = None,
-               node_step: float | None = None, polish_tol: float = 1e-3, rtol: float = 1e-10,
-               solver: str = "CLARABEL", angle_tol_deg: float = 0.1, restore_steps: int = 2) -> RefineResult:
-    """Optimise a seed multi-hop path by successive convexification.
+@dataclass(frozen=True)
+class SCPOptions:
+    """:func:`refine_scp`'s own settings (the shared ones are :class:`~hopopt.planning.refine.RefineOptions`).
 
-    Parameters
+    Attributes
     ----------
-    body, nodes, tofs, v0, waypoint_mask, max_hop, max_cone_deg, escape, objective, polish,
-    free_tof, tof_bounds, normals, surface_tol, polish_tol, angle_tol_deg
-        As in :func:`hopopt.planning.refine.refine_ipopt`. ``objective="sum_speed_squared"``
-        uses sum |v0|^2 in the subproblem.
-    clearance_min : float [m]
-        Only checked on the polished hops (no clearance constraint in the SOCP).
-    max_iter : int
-        SCP iterations (accepted and rejected steps).
     miss_tol : float [m]
         Largest arrival miss at convergence.
     cost_rtol : float
         Relative change of sum |v0| below which the cost has stalled.
     trust0 : float
-        Initial trust-region factor: |dv|_inf <= trust |v0_seed|, |dtau| <= trust tau,
-        node moves <= trust * node_step / 0.3 (default node_step: a quarter of the
-        median chord).
+        Initial trust-region factor: |dv|_inf <= trust |v0_seed|, |dtau| <= trust tau, node moves
+        <= trust * node_step / 0.3 (default node_step: a quarter of the median chord).
     penalty : float [(m/s)/m], optional
-        Initial weight lambda of the arrival buffers; default 10 v_c / R. Raised
-        4x (up to 1e4x) whenever the subproblem's arrival multipliers reach it.
-    rtol : float
-        Propagation tolerance.
+        Initial weight lambda of the arrival buffers; default 10 v_c / R. Raised 4x (up to 1e4x) whenever the
+        subproblem's arrival multipliers reach it.
     solver : str
         cvxpy conic solver.
     restore_steps : int
-        Newton corrections of v0 (STM, tof and nodes fixed) after each step, so
-        the trial point is (nearly) feasible before the merit is compared.
+        Newton corrections of v0 (STM, tof and nodes fixed) after each step, so the trial point is (nearly)
+        feasible before the merit is compared.
+    """
+
+    miss_tol: float = 1e-4
+    cost_rtol: float = 1e-8
+    trust0: float = 0.3
+    penalty: float | None = None
+    solver: str = "CLARABEL"
+    restore_steps: int = 2
+
+    @classmethod
+    def coerce(cls, value, name: str = "scp"):
+        return options_object(value, cls, name)
+
+
+class _SCP:
+    """The state of one SCP run: the iterate, the trust region, the penalties; one method per stage."""
+
+    def __init__(self, body, path, max_hop, o: RefineOptions, so: SCPOptions):
+        self.body, self.path, self.max_hop, self.o, self.so = body, path, max_hop, o, so
+        self.rtol = 1e-10 if o.rtol is None else o.rtol
+        self.H = H = len(path.tofs)
+        self.Ls = Ls = float(body.radius)
+        self.Vs = Vs = float(np.sqrt(body.gm / body.radius))
+        self.lam = (10.0 * Vs / Ls) if so.penalty is None else float(so.penalty)
+        self.lam_v = 10.0  # per m/s of cone or escape excess (the cost is O(1) per m/s)
+        self.lam_max = 1e4 * self.lam
+        self.n_penalty = 0
+        self.tan_c = np.tan(np.deg2rad(o.max_cone_deg))
+        self.tlo, self.thi = _tof_limits(path.tofs, o.tof_bounds)
+        self.P, self.V0 = path.nodes.copy(), path.v0s.copy()
+        self.tau = np.clip(path.tofs.copy(), self.tlo, self.thi)
+        self.Nn, self.facet = path.normals.copy(), path.facets.copy()
+        self.free = free = np.nonzero(~path.fixed)[0]
+        self.fidx = {int(j): k for k, j in enumerate(free)}
+        self.step = (0.25 * float(np.median(np.linalg.norm(np.diff(self.P, axis=0), axis=1)))) \
+            if o.node_step is None else float(o.node_step)
+        self.v_scale = np.maximum(np.linalg.norm(self.V0, axis=1), 1e-3 * Vs)
+        self.pre = _fixed_chord_violations(path, max_hop)
+        self.lin = _linearise(body, self.P, self.V0, self.tau, self.rtol)
+        self.phi = self.merit(self.V0, self.lin, self.P, self.Nn)
+        self.trust = float(so.trust0)
+        # per-variable factors (Rprop-like): a step that reverses the previous one halves that
+        # hop's tof (or that node's) trust interval; the linear model in tof has no curvature
+        self.f_tau, self.f_node = np.ones(H), np.ones(max(len(free), 1))
+        self.prev_dt, self.prev_dab = np.zeros(H), np.zeros((max(len(free), 1), 2))
+        self.accepted = self.rejected = 0
+        self.history = [self.phi]
+        self.status, self.solver_time = "max_iter", 0.0
+
+    def cost_of(self, V):
+        sp = np.linalg.norm(V, axis=1)
+        return float(sp.sum() if self.o.objective == "sum_speed" else (sp**2).sum())
+
+    def excess(self, V, lin, Pn, Nv):
+        """Cone and escape excess [m/s] and chord excess [m] (what the elastic variables measure)."""
+        path, max_hop = self.path, self.max_hop
+        e_v, e_l = 0.0, 0.0
+        for i in range(self.H):
+            vf = lin[i][0][3:]
+            for vec, n in ((V[i], Nv[i]), (-vf, Nv[i + 1])):
+                vn = vec @ n
+                e_v += max(0.0, float(np.linalg.norm(vec - vn * n) - self.tan_c * vn))
+            if self.o.escape:
+                e_v += max(0.0, float(np.linalg.norm(V[i]) - self.body.escape_speed(Pn[i])))
+            if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
+                e_l += max(0.0, float(np.linalg.norm(Pn[i + 1] - Pn[i]) - max_hop))
+        return e_v, e_l
+
+    def merit(self, V, lin, Pn, Nv):
+        e_v, e_l = self.excess(V, lin, Pn, Nv)
+        return self.cost_of(V) + self.lam * float(np.abs(_misses(lin, Pn)).sum()) + self.lam_v * e_v + self.lam * e_l
+
+    def subproblem(self):
+        """The convex subproblem at the current iterate: (problem, its variables, the arrival constraints, bases)."""
+        import cvxpy as cp
+
+        H, free, fidx, body, path, o, max_hop = self.H, self.free, self.fidx, self.body, self.path, self.o, self.max_hop
+        P, V0, tau, Nn, trust = self.P, self.V0, self.tau, self.Nn, self.trust
+        dv = cp.Variable((H, 3))
+        dt = cp.Variable(H)
+        s = cp.Variable((H, 3))
+        dab = cp.Variable((max(len(free), 1), 2))
+        el = cp.Variable((H, 3), nonneg=True)  # elastic cone / escape excess [m/s]
+        el_len = cp.Variable(H, nonneg=True)  # elastic chord excess [m]
+        B = {int(j): _plane_basis(body.mesh.face_normals[self.facet[j]]) for j in free}
+
+        def dr(j, dab=dab, B=B):
+            return dab[fidx[j]] @ B[j] if j in fidx else np.zeros(3)
+
+        cons, cost_terms, arr_cons = [], [], []
+        for i in range(H):
+            xf, Phi, af = self.lin[i]
+            v = V0[i] + dv[i]
+            dr0, dr1 = dr(i), dr(i + 1)
+            rf = xf[:3] + Phi[:3, :3] @ dr0 + Phi[:3, 3:] @ dv[i] + xf[3:] * dt[i]
+            vf = xf[3:] + Phi[3:, :3] @ dr0 + Phi[3:, 3:] @ dv[i] + af * dt[i]
+            arr_cons.append(rf - (P[i + 1] + dr1) == s[i])
+            for k, (vec, n) in enumerate(((v, Nn[i]), (-vf, Nn[i + 1]))):
+                vn = vec @ n
+                cons.append(cp.norm(vec - vn * n) <= self.tan_c * vn + el[i, k])
+            if o.escape:
+                U = float(body.potential(P[i]))
+                ve = np.sqrt(2 * U)
+                gv = body.acceleration(P[i]) / ve
+                cons.append(cp.norm(v) <= ve + gv @ dr0 + el[i, 2])
+            if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
+                cons.append(cp.norm(P[i + 1] + dr1 - P[i] - dr0) <= max_hop + el_len[i])
+            cons.append(cp.norm(dv[i], "inf") <= trust * self.v_scale[i])
+            if o.free_tof:
+                cons += [cp.abs(dt[i]) <= trust * self.f_tau[i] * tau[i], tau[i] + dt[i] >= self.tlo[i],
+                         tau[i] + dt[i] <= self.thi[i]]
+            else:
+                cons.append(dt[i] == 0)
+            cost_terms.append(cp.norm(v) if o.objective == "sum_speed" else cp.sum_squares(v))
+        if len(free):
+            cons.append(cp.abs(dab) <= np.repeat(trust * self.f_node[:, None] * self.step / 0.3, 2, axis=1))
+        else:
+            cons.append(dab == 0)
+        prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(cost_terms)) + self.lam * cp.sum(cp.abs(s))
+                                      + self.lam_v * cp.sum(el) + self.lam * cp.sum(el_len)), cons + arr_cons)
+        return prob, dv, dt, s, dab, arr_cons, B
+
+    def trial(self, dv, dt, dab, B):
+        """The trial point of a step: nodes projected, v0 restored by Newton; (its state, its merit)."""
+        body, path, free, so = self.body, self.path, self.free, self.so
+        V_new = self.V0 + dv.value
+        tau_new = self.tau + dt.value
+        P_new = self.P.copy()
+        for j in free:
+            P_new[j] = self.P[j] + dab.value[self.fidx[j]] @ B[int(j)]
+        fac_new, N_new = self.facet.copy(), self.Nn.copy()
+        if len(free):
+            q, _, f = body.surface.closest(P_new[free])
+            P_new[free], fac_new[free] = q, f
+            if not path.user_normals:
+                N_new[free] = local_normals(body.surface, q, body.normal_radius)
+        lin_new = None
+        try:
+            lin_new = _linearise(body, P_new, V_new, tau_new, self.rtol)
+            # restoration: Newton on v0 (tof and nodes fixed) to hit the nodes, as solve_hop does;
+            # the linear model has no tof curvature (1/2 a_f dtau^2), so the raw step misses
+            for _ in range(so.restore_steps):
+                miss = _misses(lin_new, P_new)
+                if np.abs(miss).max() < 0.1 * so.miss_tol:
+                    break
+                V_try = V_new - np.stack([np.linalg.solve(lin_new[i][1][:3, 3:], miss[i]) for i in range(self.H)])
+                lin_try = _linearise(body, P_new, V_try, tau_new, self.rtol)
+                if np.abs(_misses(lin_try, P_new)).sum() >= np.abs(miss).sum():
+                    break
+                V_new, lin_new = V_try, lin_try
+            phi_new = self.merit(V_new, lin_new, P_new, N_new)
+        except (RuntimeError, np.linalg.LinAlgError):
+            phi_new = np.inf
+        return (P_new, V_new, tau_new, fac_new, N_new, lin_new), phi_new
+
+    def iterate(self, it: int) -> bool:
+        """One SCP iteration (a subproblem, and a step accepted or rejected); True when the loop ends."""
+        import cvxpy as cp
+
+        so = self.so
+        prob, dv, dt, s, dab, arr_cons, B = self.subproblem()
+        ts = time.perf_counter()
+        try:
+            prob.solve(solver=so.solver)
+        except cp.error.SolverError as exc:
+            self.status = f"convex solver failed: {exc}"
+            return True
+        self.solver_time += time.perf_counter() - ts
+        if prob.status not in ("optimal", "optimal_inaccurate"):
+            self.status = f"subproblem {prob.status}"
+            return True
+        predicted = float(prob.value)
+        # exact-penalty check: arrival multipliers at the bound lambda mean the buffers are cheaper than
+        # feasibility; raise lambda (and re-evaluate the merit of the current point) and solve again
+        ymax = max(float(np.abs(c.dual_value).max()) for c in arr_cons)
+        if ymax > 0.98 * self.lam and self.lam < self.lam_max and float(np.abs(s.value).max()) > 0.1 * so.miss_tol:
+            self.lam *= 4.0
+            self.phi = self.merit(self.V0, self.lin, self.P, self.Nn)
+            self.n_penalty += 1
+            return False
+        new, phi_new = self.trial(dv, dt, dab, B)
+        phi = self.phi
+        dec_pred = phi - predicted
+        feasible = float(np.linalg.norm(_misses(self.lin, self.P), axis=1).max()) < so.miss_tol
+        if dec_pred <= so.cost_rtol * phi and feasible:
+            self.status = "converged"  # the convex model sees no further decrease at a feasible point
+            return True
+        rho = (phi - phi_new) / dec_pred if dec_pred > 0 else (1.0 if phi_new <= phi else -1.0)
+        if rho > 0.1 or (dec_pred <= 1e-14 * max(phi, 1e-300) and phi_new <= phi * (1 + 1e-12)):
+            return self.accept(it, new, phi_new, rho, dt, dab)
+        self.rejected += 1
+        self.trust *= 0.4
+        if self.trust < 1e-9:
+            self.status = "trust region collapsed"
+            return True
+        return False
+
+    def accept(self, it, new, phi_new, rho, dt, dab) -> bool:
+        """Take the trial point; adapt the trust region; True when converged."""
+        self.accepted += 1
+        miss_old = float(np.abs(_misses(self.lin, self.P)).max())
+        self.P, self.V0, self.tau, self.facet, self.Nn, self.lin = new
+        flip = dt.value * self.prev_dt < 0
+        self.f_tau = np.where(flip, 0.5 * self.f_tau, np.minimum(1.2 * self.f_tau, 1.0))
+        flip_n = np.einsum("ij,ij->i", dab.value, self.prev_dab) < 0
+        self.f_node = np.where(flip_n, 0.5 * self.f_node, np.minimum(1.2 * self.f_node, 1.0))
+        self.prev_dt, self.prev_dab = dt.value.copy(), dab.value.copy()
+        change = abs(self.phi - phi_new) / max(self.phi, 1e-300)
+        self.phi = phi_new
+        self.history.append(self.phi)
+        max_miss = float(np.linalg.norm(_misses(self.lin, self.P), axis=1).max())
+        log.debug("scp %d: merit %.8g, max miss %.3g m, trust %.3g, rho %.3g, dt %s, lam %.3g", it, self.phi,
+                  max_miss, self.trust, rho, np.round(dt.value, 3), self.lam)
+        if rho > 0.5:
+            self.trust = min(2.0 * self.trust, 1.0)
+        elif rho < 0.25:
+            self.trust *= 0.5
+        if max_miss < self.so.miss_tol and change < self.so.cost_rtol and miss_old < 10 * self.so.miss_tol:
+            self.status = "converged"
+            return True
+        return False
+
+    def report(self) -> tuple[bool, list, dict, str]:
+        """(converged or feasible, violations at the last iterate, stats, message)."""
+        H, Ls, Vs, P, lin, path, max_hop, so = self.H, self.Ls, self.Vs, self.P, self.lin, self.path, self.max_hop, \
+            self.so
+        max_miss = float(np.linalg.norm(_misses(lin, P), axis=1).max())
+        e_v, e_l = self.excess(self.V0, lin, P, self.Nn)
+        status = self.status
+        if status in ("max_iter", "trust region collapsed") and max_miss < so.miss_tol:
+            status += " (feasible)"
+        ok = status.startswith("converged") or status.endswith("(feasible)")
+        viol = list(self.pre)
+        if e_v > 1e-6 * Vs:
+            viol.append(Violation("cone_or_escape", None, e_v, "m/s",
+                                  f"cone / escape constraints exceeded by {e_v:.3g} m/s in total at the last iterate"))
+        for i in range(H):
+            m = float(np.linalg.norm(lin[i][0][:3] - P[i + 1]))
+            if m > max(so.miss_tol, 1e-6 * Ls):
+                viol.append(Violation("arrival", i, m, "m", f"hop {i}: arrival misses node {i + 1} by {m:.3g} m"))
+            if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
+                c = float(np.linalg.norm(P[i + 1] - P[i]))
+                if c - max_hop > 1e-6 * Ls:
+                    viol.append(Violation("max_hop", i, c - max_hop, "m",
+                                          f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m"))
+        stats = {"status": status, "objective": self.cost_of(self.V0), "accepted": self.accepted,
+                 "rejected": self.rejected, "trust": self.trust, "max_miss": max_miss, "history": self.history,
+                 "penalty": self.lam, "penalty_increases": self.n_penalty, "solver_time": self.solver_time,
+                 "seed_dv": path.seed_dv, "nlp_dv": float(np.linalg.norm(self.V0, axis=1).sum())}
+        msg = f"SCP: {status} after {self.accepted + self.rejected} iterations ({self.accepted} accepted)"
+        return ok, viol, stats, msg
+
+
+def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, normals=None, max_hop: float | None = None,
+               options: RefineOptions | dict | None = None, scp: SCPOptions | dict | None = None,
+               **deprecated) -> RefineResult:
+    """Optimise a seed multi-hop path by successive convexification.
+
+    Parameters
+    ----------
+    body, nodes, tofs, v0, waypoint_mask, normals, max_hop
+        As in :func:`hopopt.planning.refine.refine_ipopt`.
+    options : RefineOptions or dict, optional
+        The settings shared with ``refine_ipopt``. ``objective="sum_speed_squared"`` uses sum |v0|^2 in the
+        subproblem; ``clearance_min`` is only checked on the polished hops (no clearance constraint in the
+        SOCP); ``max_iter``: SCP iterations, accepted and rejected (default 60); ``rtol``: propagation
+        tolerance (default 1e-10).
+    scp : SCPOptions or dict, optional
+        Convergence, trust region, penalty, conic solver, restoration steps.
+    **deprecated
+        The fields of :class:`RefineOptions` and :class:`SCPOptions` as keywords still work for one release,
+        with a ``DeprecationWarning`` naming the new spelling.
 
     Returns
     -------
@@ -114,215 +386,21 @@ def refine_scp(body, nodes, tofs, *, v0=None, waypoint_mask=None, max_hop: float
         ``rejected``, ``trust`` (final factor), ``max_miss`` [m], ``history``
         (merit per accepted step), ``solver_time`` [s], ``seed_dv``.
     """
-    import cvxpy as cp
+    import cvxpy  # noqa: F401 - fail here, before any work, when cvxpy is absent
 
     t0 = time.perf_counter()
-    _check_common(max_cone_deg, objective, max_hop, clearance_min)
-    path = _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol)
-    pbody = _polish_body(body, polish)
-    H = len(path.tofs)
-    Ls = float(body.radius)
-    Vs = float(np.sqrt(body.gm / body.radius))
-    lam = (10.0 * Vs / Ls) if penalty is None else float(penalty)
-    lam_v = 10.0  # per m/s of cone or escape excess (the cost is O(1) per m/s)
-    lam_max = 1e4 * lam
-    n_penalty = 0
-    tan_c = np.tan(np.deg2rad(max_cone_deg))
-    tlo, thi = _tof_limits(path.tofs, tof_bounds)
-    P, V0 = path.nodes.copy(), path.v0s.copy()
-    tau = np.clip(path.tofs.copy(), tlo, thi)
-    Nn, facet = path.normals.copy(), path.facets.copy()
-    free = np.nonzero(~path.fixed)[0]
-    fidx = {int(j): k for k, j in enumerate(free)}
-    step = (0.25 * float(np.median(np.linalg.norm(np.diff(P, axis=0), axis=1)))) if node_step is None \
-        else float(node_step)
-    v_scale = np.maximum(np.linalg.norm(V0, axis=1), 1e-3 * Vs)
-
-    pre = []
-    if max_hop is not None:
-        for i in range(H):
-            c = float(np.linalg.norm(P[i + 1] - P[i]))
-            if path.fixed[i] and path.fixed[i + 1] and c > max_hop:
-                pre.append(Violation("max_hop", i, c - max_hop, "m",
-                                     f"hop {i}: fixed nodes {i} and {i + 1} are {c:.4g} m apart > max_hop "
-                                     f"{max_hop:g} m", "input"))
-
-    def cost_of(V):
-        sp = np.linalg.norm(V, axis=1)
-        return float(sp.sum() if objective == "sum_speed" else (sp**2).sum())
-
-    def excess(V, lin, Pn, Nv):
-        """Cone and escape excess [m/s] and chord excess [m] (what the elastic variables measure)."""
-        e_v, e_l = 0.0, 0.0
-        for i in range(H):
-            vf = lin[i][0][3:]
-            for vec, n in ((V[i], Nv[i]), (-vf, Nv[i + 1])):
-                vn = vec @ n
-                e_v += max(0.0, float(np.linalg.norm(vec - vn * n) - tan_c * vn))
-            if escape:
-                e_v += max(0.0, float(np.linalg.norm(V[i]) - body.escape_speed(Pn[i])))
-            if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
-                e_l += max(0.0, float(np.linalg.norm(Pn[i + 1] - Pn[i]) - max_hop))
-        return e_v, e_l
-
-    def merit(V, lin, Pn, Nv):
-        e_v, e_l = excess(V, lin, Pn, Nv)
-        return cost_of(V) + lam * float(np.abs(_misses(lin, Pn)).sum()) + lam_v * e_v + lam * e_l
-
-    lin = _linearise(body, P, V0, tau, rtol)
-    phi = merit(V0, lin, P, Nn)
-    trust = float(trust0)
-    # per-variable factors (Rprop-like): a step that reverses the previous one halves that
-    # hop's tof (or that node's) trust interval; the linear model in tof has no curvature
-    f_tau, f_node = np.ones(H), np.ones(max(len(free), 1))
-    prev_dt, prev_dab = np.zeros(H), np.zeros((max(len(free), 1), 2))
-    accepted = rejected = 0
-    history = [phi]
-    status, solver_time = "max_iter", 0.0
-    for it in range(int(max_iter)):
-        dv = cp.Variable((H, 3))
-        dt = cp.Variable(H)
-        s = cp.Variable((H, 3))
-        dab = cp.Variable((max(len(free), 1), 2))
-        el = cp.Variable((H, 3), nonneg=True)  # elastic cone / escape excess [m/s]
-        el_len = cp.Variable(H, nonneg=True)  # elastic chord excess [m]
-        B = {int(j): _plane_basis(body.mesh.face_normals[facet[j]]) for j in free}
-
-        def dr(j, dab=dab, B=B):
-            return dab[fidx[j]] @ B[j] if j in fidx else np.zeros(3)
-
-        cons, cost_terms, arr_cons = [], [], []
-        for i in range(H):
-            xf, Phi, af = lin[i]
-            v = V0[i] + dv[i]
-            dr0, dr1 = dr(i), dr(i + 1)
-            rf = xf[:3] + Phi[:3, :3] @ dr0 + Phi[:3, 3:] @ dv[i] + xf[3:] * dt[i]
-            vf = xf[3:] + Phi[3:, :3] @ dr0 + Phi[3:, 3:] @ dv[i] + af * dt[i]
-            arr_cons.append(rf - (P[i + 1] + dr1) == s[i])
-            for k, (vec, n) in enumerate(((v, Nn[i]), (-vf, Nn[i + 1]))):
-                vn = vec @ n
-                cons.append(cp.norm(vec - vn * n) <= tan_c * vn + el[i, k])
-            if escape:
-                U = float(body.potential(P[i]))
-                ve = np.sqrt(2 * U)
-                gv = body.acceleration(P[i]) / ve
-                cons.append(cp.norm(v) <= ve + gv @ dr0 + el[i, 2])
-            if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
-                cons.append(cp.norm(P[i + 1] + dr1 - P[i] - dr0) <= max_hop + el_len[i])
-            cons.append(cp.norm(dv[i], "inf") <= trust * v_scale[i])
-            if free_tof:
-                cons += [cp.abs(dt[i]) <= trust * f_tau[i] * tau[i], tau[i] + dt[i] >= tlo[i],
-                         tau[i] + dt[i] <= thi[i]]
-            else:
-                cons.append(dt[i] == 0)
-            cost_terms.append(cp.norm(v) if objective == "sum_speed" else cp.sum_squares(v))
-        if len(free):
-            cons.append(cp.abs(dab) <= np.repeat(trust * f_node[:, None] * step / 0.3, 2, axis=1))
-        else:
-            cons.append(dab == 0)
-        prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(cost_terms)) + lam * cp.sum(cp.abs(s))
-                                      + lam_v * cp.sum(el) + lam * cp.sum(el_len)), cons + arr_cons)
-        ts = time.perf_counter()
-        try:
-            prob.solve(solver=solver)
-        except cp.error.SolverError as exc:
-            status = f"convex solver failed: {exc}"
+    g = _fold_options("refine_scp", {"options": (RefineOptions, options), "scp": (SCPOptions, scp)}, deprecated)
+    o, so = g["options"], g["scp"]
+    _check_common(o.max_cone_deg, o.objective, max_hop, o.clearance_min)
+    path = _prepare(body, nodes, tofs, v0, waypoint_mask, normals, o.surface_tol)
+    pbody = _polish_body(body, o.polish)
+    run = _SCP(body, path, max_hop, o, so)
+    for it in range(int(60 if o.max_iter is None else o.max_iter)):
+        if run.iterate(it):
             break
-        solver_time += time.perf_counter() - ts
-        if prob.status not in ("optimal", "optimal_inaccurate"):
-            status = f"subproblem {prob.status}"
-            break
-        predicted = float(prob.value)
-        # exact-penalty check: arrival multipliers at the bound lambda mean the buffers are cheaper than
-        # feasibility; raise lambda (and re-evaluate the merit of the current point) and solve again
-        ymax = max(float(np.abs(c.dual_value).max()) for c in arr_cons)
-        if ymax > 0.98 * lam and lam < lam_max and float(np.abs(s.value).max()) > 0.1 * miss_tol:
-            lam *= 4.0
-            phi = merit(V0, lin, P, Nn)
-            n_penalty += 1
-            continue
-        V_new = V0 + dv.value
-        tau_new = tau + dt.value
-        P_new = P.copy()
-        for j in free:
-            P_new[j] = P[j] + dab.value[fidx[j]] @ B[int(j)]
-        fac_new, N_new = facet.copy(), Nn.copy()
-        if len(free):
-            q, _, f = body.surface.closest(P_new[free])
-            P_new[free], fac_new[free] = q, f
-            if not path.user_normals:
-                N_new[free] = local_normals(body.surface, q, body.normal_radius)
-        try:
-            lin_new = _linearise(body, P_new, V_new, tau_new, rtol)
-            # restoration: Newton on v0 (tof and nodes fixed) to hit the nodes, as solve_hop does;
-            # the linear model has no tof curvature (1/2 a_f dtau^2), so the raw step misses
-            for _ in range(restore_steps):
-                miss = _misses(lin_new, P_new)
-                if np.abs(miss).max() < 0.1 * miss_tol:
-                    break
-                V_try = V_new - np.stack([np.linalg.solve(lin_new[i][1][:3, 3:], miss[i]) for i in range(H)])
-                lin_try = _linearise(body, P_new, V_try, tau_new, rtol)
-                if np.abs(_misses(lin_try, P_new)).sum() >= np.abs(miss).sum():
-                    break
-                V_new, lin_new = V_try, lin_try
-            phi_new = merit(V_new, lin_new, P_new, N_new)
-        except (RuntimeError, np.linalg.LinAlgError):
-            phi_new = np.inf
-        dec_pred = phi - predicted
-        if dec_pred <= cost_rtol * phi and float(np.linalg.norm(_misses(lin, P), axis=1).max()) < miss_tol:
-            status = "converged"  # the convex model sees no further decrease at a feasible point
-            break
-        rho = (phi - phi_new) / dec_pred if dec_pred > 0 else (1.0 if phi_new <= phi else -1.0)
-        if rho > 0.1 or (dec_pred <= 1e-14 * max(phi, 1e-300) and phi_new <= phi * (1 + 1e-12)):
-            accepted += 1
-            miss_old = float(np.abs(_misses(lin, P)).max())
-            P, V0, tau, facet, Nn, lin = P_new, V_new, tau_new, fac_new, N_new, lin_new
-            flip = dt.value * prev_dt < 0
-            f_tau = np.where(flip, 0.5 * f_tau, np.minimum(1.2 * f_tau, 1.0))
-            flip_n = np.einsum("ij,ij->i", dab.value, prev_dab) < 0
-            f_node = np.where(flip_n, 0.5 * f_node, np.minimum(1.2 * f_node, 1.0))
-            prev_dt, prev_dab = dt.value.copy(), dab.value.copy()
-            change = abs(phi - phi_new) / max(phi, 1e-300)
-            phi = phi_new
-            history.append(phi)
-            max_miss = float(np.linalg.norm(_misses(lin, P), axis=1).max())
-            log.debug("scp %d: merit %.8g, max miss %.3g m, trust %.3g, rho %.3g, dt %s, lam %.3g", it, phi, max_miss,
-                      trust, rho, np.round(dt.value, 3), lam)
-            if rho > 0.5:
-                trust = min(2.0 * trust, 1.0)
-            elif rho < 0.25:
-                trust *= 0.5
-            if max_miss < miss_tol and change < cost_rtol and miss_old < 10 * miss_tol:
-                status = "converged"
-                break
-        else:
-            rejected += 1
-            trust *= 0.4
-            if trust < 1e-9:
-                status = "trust region collapsed"
-                break
-    max_miss = float(np.linalg.norm(_misses(lin, P), axis=1).max())
-    e_v, e_l = excess(V0, lin, P, Nn)
-    if status in ("max_iter", "trust region collapsed") and max_miss < miss_tol:
-        status += " (feasible)"
-    ok = status.startswith("converged") or status.endswith("(feasible)")
-    viol = list(pre)
-    if e_v > 1e-6 * Vs:
-        viol.append(Violation("cone_or_escape", None, e_v, "m/s",
-                              f"cone / escape constraints exceeded by {e_v:.3g} m/s in total at the last iterate"))
-    for i in range(H):
-        m = float(np.linalg.norm(lin[i][0][:3] - P[i + 1]))
-        if m > max(miss_tol, 1e-6 * Ls):
-            viol.append(Violation("arrival", i, m, "m", f"hop {i}: arrival misses node {i + 1} by {m:.3g} m"))
-        if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
-            c = float(np.linalg.norm(P[i + 1] - P[i]))
-            if c - max_hop > 1e-6 * Ls:
-                viol.append(Violation("max_hop", i, c - max_hop, "m",
-                                      f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m"))
-    stats = {"status": status, "objective": cost_of(V0), "accepted": accepted, "rejected": rejected, "trust": trust,
-             "max_miss": max_miss, "history": history,
-             "penalty": lam, "penalty_increases": n_penalty, "solver_time": solver_time, "seed_dv": path.seed_dv,
-             "nlp_dv": float(np.linalg.norm(V0, axis=1).sum())}
-    msg = f"SCP: {status} after {accepted + rejected} iterations ({accepted} accepted)"
-    return _finish(t0, P, tau, V0, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
-                   ok and not viol, msg, accepted + rejected, stats, viol, angle_tol_deg)
+    ok, viol, stats, msg = run.report()
+    return _finish(t0, run.P, run.tau, run.V0, pbody, o.polish_tol, o.max_cone_deg, max_hop, o.clearance_min,
+                   o.escape, ok and not viol, msg, run.accepted + run.rejected, stats, viol, o.angle_tol_deg)
+
+
+refine_scp.__signature__ = _signature_with_deprecated(refine_scp, (RefineOptions, SCPOptions))

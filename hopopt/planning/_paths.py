@@ -1,0 +1,396 @@
+"""The refiners' shared path layer: seed checks, bounds, polish, violation reports and the result.
+
+Used by both refiners, :func:`hopopt.planning.refine.refine_ipopt` (multiple shooting, Ipopt) and
+:func:`hopopt.planning.scp.refine_scp` (successive convexification), so that they check a seed path,
+bound its transfer times, re-solve ("polish") its hops, name its violated constraints and build their
+:class:`RefineResult` one way. Nothing here builds CasADi expressions.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+import warnings
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from .._validate import options_object
+from ..constraints import Violation  # the one violation record (defined there since issue 16)
+from ..geometry import local_normals
+from ..hop import HopError, HopOptions, solve_hop
+
+OBJECTIVES = ("sum_speed", "sum_speed_squared")
+#: a refined path is returned when its total dv is at most the seed's times (1 + this) (integration round-off)
+SEED_DV_RTOL = 1e-6
+
+@dataclass
+class RefineResult:
+    """A refined multi-hop path, body frame, SI units.
+
+    Attributes
+    ----------
+    nodes : (H+1, 3) float [m]
+        Surface nodes (on the mesh).
+    tofs : (H,) float [s]
+    v0s : (H, 3) float [m/s]
+        Launch velocities relative to the surface (the polished ones when
+        ``hops`` is not empty).
+    hops : list of HopResult
+        Each hop re-solved by :func:`~hopopt.hop.solve_hop` (empty without polish).
+    total_dv : float [m/s]
+        sum |v0_i|.
+    success : bool
+        The optimiser converged, the path is feasible and every polished hop
+        converged and is admissible.
+    message : str
+    iterations : int
+        Optimiser iterations over all outer (surface hand-over) passes.
+    stats : dict
+        Solver statistics: ``status``, ``objective``, ``outer_iterations``,
+        ``solver_time`` [s], ``seed_dv`` [m/s], per-pass lists, ...
+    violations : list of Violation
+    wall_time : float [s]
+    """
+
+    nodes: np.ndarray
+    tofs: np.ndarray
+    v0s: np.ndarray
+    hops: list
+    total_dv: float
+    success: bool
+    message: str
+    iterations: int
+    stats: dict = field(default_factory=dict)
+    violations: list = field(default_factory=list)
+    wall_time: float = 0.0
+
+    @property
+    def n_hops(self) -> int:
+        return len(self.tofs)
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """The settings both refiners share (:func:`~hopopt.planning.refine.refine_ipopt`,
+    :func:`~hopopt.planning.scp.refine_scp`); body frame, SI units.
+
+    Attributes
+    ----------
+    max_cone_deg : float [deg]
+        Launch and landing cone half-angle about the local normal, in (0, 90).
+    escape : bool
+        Enforce |v0|^2 <= 2 U(r0).
+    clearance_min : float [m]
+        Interior interval nodes at least this far above the tangent plane of their closest facet
+        (``refine_scp``: only checked on the polished hops).
+    objective : {"sum_speed", "sum_speed_squared"}
+        sum sqrt(|v0|^2 + eps^2) or sum |v0|^2.
+    polish : bool or Body
+        True: re-solve every hop with :func:`~hopopt.hop.solve_hop` on ``body.exact``; a Body: on that body's
+        field; False: no polish (``hops`` empty).
+    free_tof : bool
+        Optimise the times of flight (else fixed at the seed's).
+    tof_bounds : (2,) float [s], optional
+        Bounds on every tof; default (seed / 20, seed * 20) per hop.
+    surface_tol : float [m]
+        Free seed nodes within this of the mesh; projection distance of the free nodes that ends the facet
+        hand-over.
+    polish_tol : float [m]
+        Arrival miss of the polished hops.
+    angle_tol_deg : float [deg]
+        Cone excess of polished (and, ``refine_ipopt``, verified) hops tolerated before it is reported.
+    node_step : float [m], optional
+        Largest move of a free node per pass (a box in its tangent plane); default a quarter of the median
+        seed chord.
+    max_iter : int, optional
+        Iterations: Ipopt's per pass (default 100 for ``integrator="stm"``, 500 for the others), SCP
+        iterations (default 60).
+    rtol : float, optional
+        Propagation tolerance: ``refine_ipopt`` (``"stm"``) of its chart passes (default 1e-8), ``refine_scp``
+        of every linearisation (default 1e-10).
+    """
+
+    max_cone_deg: float = 45.0
+    escape: bool = True
+    clearance_min: float = 0.0
+    objective: str = "sum_speed"
+    polish: object = True
+    free_tof: bool = True
+    tof_bounds: tuple | None = None
+    surface_tol: float = 1e-3
+    polish_tol: float = 1e-3
+    angle_tol_deg: float = 0.1
+    node_step: float | None = None
+    max_iter: int | None = None
+    rtol: float | None = None
+
+    def __post_init__(self):
+        _check_common(self.max_cone_deg, self.objective, None, self.clearance_min)
+
+    @classmethod
+    def coerce(cls, value, name: str = "options"):
+        return options_object(value, cls, name)
+
+
+def _fold_options(func: str, groups: dict, deprecated: dict, *, warn: bool = True, stacklevel: int = 3) -> dict:
+    """Options objects of a refiner call with its old flat keywords folded in.
+
+    ``groups``: keyword -> (options class, value as given); ``deprecated``: old keyword -> value, each the
+    field of one of the classes (the first that has it). With ``warn`` each old keyword warns with its new
+    spelling (``refine_ipopt(max_iter=...)`` -> ``refine_ipopt(..., options=RefineOptions(max_iter=...))``);
+    without, they are translated silently (:func:`refine_keywords` for plan_path's ``refine`` dict).
+    """
+    out = {k: cls.coerce(v, k) for k, (cls, v) in groups.items()}
+    owner = {}
+    for k, (cls, _) in groups.items():
+        for f in fields(cls):
+            owner.setdefault(f.name, k)
+    unknown = sorted(set(deprecated) - set(owner))
+    if unknown:
+        raise TypeError(f"{func}() got unexpected keyword argument(s) {unknown}")
+    moved: dict = {k: {} for k in groups}
+    for old, value in deprecated.items():
+        k = owner[old]
+        if warn:
+            warnings.warn(f"{func}({old}=...) is deprecated, use {func}(..., {k}={groups[k][0].__name__}({old}=...))",
+                          DeprecationWarning, stacklevel=stacklevel)
+        moved[k][old] = value
+    return {k: (replace(out[k], **kw) if kw else out[k]) for k, kw in moved.items()}
+
+
+def _signature_with_deprecated(fn, classes):
+    """``fn``'s signature for introspection: its own parameters, then (for the deprecation release) the option
+    fields as keywords, so that callers that check keyword names against it still accept them."""
+    sig = inspect.signature(fn)
+    own = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    names = {p.name for p in own}
+    old = [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default)
+           for cls in classes for f in fields(cls) if f.name not in names]
+    return sig.replace(parameters=own + old)
+
+
+# ---------------------------------------------------------------------- shared helpers
+def _plane_basis(n: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal tangent vectors of the plane with unit normal ``n``."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t1 = a - (a @ n) * n
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2])
+
+
+@dataclass
+class _Path:
+    nodes: np.ndarray  # (H+1, 3) on the mesh
+    tofs: np.ndarray  # (H,)
+    v0s: np.ndarray  # (H, 3)
+    fixed: np.ndarray  # (H+1,) bool
+    normals: np.ndarray  # (H+1, 3) cone normals
+    user_normals: bool
+    facets: np.ndarray  # (H+1,) facet of each node
+    seed_dv: float
+
+
+def _prepare(body, nodes, tofs, v0, waypoint_mask, normals, surface_tol) -> _Path:
+    """Validate a seed path and fill in missing launch velocities."""
+    P = np.asarray(nodes, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 2:
+        raise ValueError(f"nodes must be an (H+1, 3) array of surface points [m] with H >= 1, "
+                         f"got shape {np.shape(nodes)}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("nodes hold non-finite coordinates; pass finite surface points [m]")
+    H = len(P) - 1
+    T = np.atleast_1d(np.asarray(tofs, dtype=float))
+    if T.shape != (H,):
+        raise ValueError(f"tofs must have one entry per hop, shape ({H},), got shape {T.shape}")
+    if not np.all(np.isfinite(T)) or np.any(T <= 0):
+        raise ValueError(f"tofs must be finite and > 0 [s], got {T.tolist()}")
+    fixed = np.zeros(H + 1, dtype=bool)
+    if waypoint_mask is not None:
+        m = np.asarray(waypoint_mask, dtype=bool)
+        if m.shape != (H + 1,):
+            raise ValueError(f"waypoint_mask must be ({H + 1},) bool (one per node), got shape {m.shape}")
+        fixed |= m
+    fixed[0] = fixed[-1] = True
+    q, d, f = body.surface.closest(P)
+    far = d > surface_tol
+    if far.any():
+        i = int(np.argmax(d))
+        raise ValueError(f"nodes[{i}]={P[i].round(3).tolist()} is {d[i]:.3g} m off the surface "
+                         f"(surface_tol={surface_tol:g} m): pass surface points, e.g. body.closest_point(nodes)[0]")
+    P = np.where(fixed[:, None], P, q)
+    if normals is None:
+        N = local_normals(body.surface, P, body.normal_radius)
+        user_normals = False
+    else:
+        N = np.asarray(normals, dtype=float)
+        if N.shape != (H + 1, 3):
+            raise ValueError(f"normals must be ({H + 1}, 3) unit vectors, got shape {N.shape}")
+        N = N / np.linalg.norm(N, axis=1, keepdims=True)
+        user_normals = True
+    if v0 is None:
+        V = np.empty((H, 3))
+        for i in range(H):
+            h = solve_hop(body, P[i], P[i + 1], T[i], on_failure="return",
+                          options=HopOptions(clearance=False, surface_tol=max(surface_tol, 1.0)))
+            V[i] = h.v0
+    else:
+        V = np.asarray(v0, dtype=float)
+        if V.shape != (H, 3) or not np.all(np.isfinite(V)):
+            raise ValueError(f"v0 must be finite, shape ({H}, 3) [m/s], got shape {np.shape(v0)}")
+    return _Path(P, T, V.copy(), fixed, N, user_normals, np.asarray(f), float(np.linalg.norm(V, axis=1).sum()))
+
+
+def _tof_limits(tofs: np.ndarray, tof_bounds) -> tuple[np.ndarray, np.ndarray]:
+    """Per-hop (low, high) transfer-time bounds [s]: ``tof_bounds`` for every hop, or 1/20..20x the seed."""
+    if tof_bounds is None:
+        return tofs / 20.0, tofs * 20.0
+    lo, hi = (float(x) for x in tof_bounds)
+    if not (0 < lo < hi):
+        raise ValueError(f"tof_bounds must be (low, high) with 0 < low < high [s], got {tof_bounds!r}")
+    return np.full(len(tofs), lo), np.full(len(tofs), hi)
+
+
+def _check_common(max_cone_deg, objective, max_hop, clearance_min):
+    if not (0.0 < float(max_cone_deg) < 90.0):
+        raise ValueError(f"max_cone_deg must be in (0, 90) [deg], got {max_cone_deg!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective={objective!r}: use one of {OBJECTIVES}")
+    if max_hop is not None and not float(max_hop) > 0:
+        raise ValueError(f"max_hop must be > 0 [m] or None, got {max_hop!r}")
+    if not np.isfinite(clearance_min):
+        raise ValueError(f"clearance_min must be finite [m], got {clearance_min!r}")
+
+
+def _polish_body(body, polish):
+    if polish is True:
+        return body.exact
+    if polish is False or polish is None:
+        return None
+    if hasattr(polish, "gravity") and hasattr(polish, "mesh"):
+        return polish
+    raise ValueError(f"polish must be True (exact field), False, or a Body, got {type(polish).__name__}")
+
+
+def _polish(pbody, nodes, tofs, v0s, tol):
+    """Re-solve every hop on ``pbody`` from the refined launch velocities."""
+    hops, viol = [], []
+    for i in range(len(tofs)):
+        try:
+            h = solve_hop(pbody, nodes[i], nodes[i + 1], tofs[i], guess=v0s[i], tol=tol, on_failure="return",
+                          options=HopOptions(surface_tol=1.0))
+        except (HopError, ValueError) as exc:  # pragma: no cover - solve_hop returns with on_failure="return"
+            viol.append(Violation("hop_solve", i, float("nan"), "", str(exc), "hop"))
+            continue
+        hops.append(h)
+        if not h.success:
+            viol.append(Violation("hop_solve", i, h.miss, "m", f"hop {i}: {h.message}", "hop"))
+    return hops, viol
+
+
+def _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape):
+    """Constraint check of verified hops (angles from solve_hop's local normals)."""
+    out = []
+    for i, h in enumerate(hops):
+        for name, ang in (("launch_cone", h.launch_angle), ("landing_cone", h.landing_angle)):
+            ex = np.rad2deg(ang) - max_cone_deg
+            if ex > angle_tol_deg:
+                text = f"{name.replace('_', ' ')} {np.rad2deg(ang):.2f} deg > {max_cone_deg:g} deg"
+                out.append(Violation(name, i, float(ex), "deg", f"hop {i}: {text}", "hop"))
+        if escape and h.delta_v > h.escape_speed:
+            out.append(Violation("escape", i, float(h.delta_v - h.escape_speed), "m/s",
+                                 f"hop {i}: |v0| {h.delta_v:.4g} m/s > escape speed {h.escape_speed:.4g} m/s", "hop"))
+        if max_hop is not None:
+            c = float(np.linalg.norm(h.rf - h.r0))
+            if c > max_hop * (1 + 1e-6):
+                out.append(Violation("max_hop", i, c - max_hop, "m",
+                                     f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m", "hop"))
+        if np.isfinite(h.clearance) and h.clearance < min(clearance_min, 0.0) - 1e-3:
+            out.append(Violation("clearance", i, float(-h.clearance), "m",
+                                 f"hop {i}: arc passes {-h.clearance:.3g} m below the surface", "hop"))
+    return out
+
+
+def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
+            solver_ok, solver_msg, iterations, stats, violations, angle_tol_deg):
+    hops = []
+    if pbody is not None:
+        hops, pv = _polish(pbody, path_nodes, tofs, v0s, polish_tol)
+        violations = violations + pv
+        if len(hops) == len(tofs):
+            v0s = np.stack([h.v0 for h in hops])
+        violations += _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape)
+    total = float(np.linalg.norm(v0s, axis=1).sum())
+    success = bool(solver_ok and not violations)
+    if success:
+        message = f"{solver_msg}; total dv {total:.5g} m/s (seed {stats.get('seed_dv', float('nan')):.5g} m/s)"
+    else:
+        worst = "; ".join(v.message for v in violations[:4])
+        message = f"{solver_msg}" + (f"; violated: {worst}" if violations else "")
+    return RefineResult(nodes=path_nodes, tofs=np.asarray(tofs, float), v0s=np.asarray(v0s, float), hops=hops,
+                        total_dv=total, success=success, message=message, iterations=int(iterations), stats=stats,
+                        violations=violations, wall_time=time.perf_counter() - t0)
+
+
+def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, max_hop, chord_hops,
+                     clearance_min, arrival_tol, angle_tol_deg, stage, trajs=None, speed_tol=0.0):
+    """Named violations (physical units) of a path at its returned nodes.
+
+    ``ends`` : (H, 6) arrival states on the checked field; ``trajs`` : Trajectories for the clearance
+    (None: not checked).
+    """
+    from ..hop import arc_clearance
+
+    out = []
+    H = len(tofs)
+
+    def add(name, i, amt, unit, text):
+        out.append(Violation(name, int(i), float(amt), unit, f"hop {i}: {text}", stage))
+
+    ve = np.atleast_1d(body.escape_speed(P[:-1])) if escape else None
+    for i in range(H):
+        miss = float(np.linalg.norm(ends[i, :3] - P[i + 1]))
+        if not miss <= arrival_tol:
+            add("arrival", i, miss, "m", f"arrival misses node {i + 1} by {miss:.3g} m > {arrival_tol:g} m")
+        for name, v, n in (("launch_cone", V0[i], normals[i]), ("landing_cone", -ends[i, 3:], normals[i + 1])):
+            ang = float(np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1))))
+            if not ang - max_cone_deg <= angle_tol_deg:
+                add(name, i, ang - max_cone_deg, "deg",
+                    f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
+        if escape:
+            sp = float(np.linalg.norm(V0[i]))
+            if not sp - float(ve[i]) <= speed_tol:
+                add("escape", i, sp - ve[i], "m/s", f"|v0| {sp:.4g} m/s > escape speed {float(ve[i]):.4g} m/s")
+        if max_hop is not None and i in chord_hops:
+            c = float(np.linalg.norm(P[i + 1] - P[i]))
+            if c > max_hop * (1 + 1e-9):
+                add("max_hop", i, c - max_hop, "m", f"chord {c:.6g} m > max_hop {max_hop:g} m")
+        if trajs is not None:
+            h = float(arc_clearance(body, trajs[i], P[i], P[i + 1]))
+            if not h > min(clearance_min, 0.0) - 1e-3:
+                add("clearance", i, -h, "m", f"arc passes {-h:.3g} m below the surface")
+    return out
+
+
+def _seed_result(t0, path, message, stats, violations, iterations) -> RefineResult:
+    """The seed path returned by a failed refinement (never worse than the seed)."""
+    stats = dict(stats)
+    stats["returned"] = "seed"
+    return RefineResult(nodes=path.nodes.copy(), tofs=path.tofs.copy(), v0s=path.v0s.copy(), hops=[],
+                        total_dv=path.seed_dv, success=False, message=message, iterations=int(iterations),
+                        stats=stats, violations=violations, wall_time=time.perf_counter() - t0)
+
+
+def _fixed_chord_violations(path: _Path, max_hop) -> list:
+    """Hops between two fixed nodes that are farther apart than ``max_hop`` (no refinement can shorten them)."""
+    out = []
+    if max_hop is None:
+        return out
+    for i in range(len(path.tofs)):
+        c = float(np.linalg.norm(path.nodes[i + 1] - path.nodes[i]))
+        if path.fixed[i] and path.fixed[i + 1] and c > max_hop:
+            out.append(Violation("max_hop", i, c - max_hop, "m",
+                                 f"hop {i}: fixed nodes {i} and {i + 1} are {c:.4g} m apart > max_hop "
+                                 f"{max_hop:g} m", "input"))
+    return out
