@@ -50,7 +50,7 @@ import numpy as np  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hopopt import bodies  # noqa: E402
-from hopopt.planning.evolution import VARIANTS, evolve  # noqa: E402
+from hopopt.planning.evolution import VARIANTS, EvolveOptions, evolve  # noqa: E402
 from hopopt.planning.rrt import HopOracle  # noqa: E402
 
 START = [-144.0, 53.21, 84.67]
@@ -85,9 +85,9 @@ def run(body, variant: str, seed: int, args):
         surv[0] += sum(1 for p in pop if p.born == gen and p.origin == "inject")
 
     t0 = time.perf_counter()
-    r = evolve(o, s, g, max_hop=args.delta, rng=np.random.default_rng(seed), population=args.population,
-               generations=args.generations, delta_range=(args.delta_min, args.delta), callback=cb,
-               **STUDY[variant])
+    r = evolve(o, s, g, max_hop=args.delta, rng=np.random.default_rng(seed), callback=cb,
+               options=EvolveOptions(population=args.population, generations=args.generations,
+                                     delta_range=(args.delta_min, args.delta), **STUDY[variant]))
     return r, o.hops_solved, time.perf_counter() - t0, surv[0]
 
 

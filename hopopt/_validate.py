@@ -227,3 +227,34 @@ def options_object(value, cls, name: str):
                              f"({', '.join(known)})")
         return cls(**value)
     raise ValueError(f"{name} must be a {cls.__name__} or a dict of its fields, got {type(value).__name__}")
+
+
+def options_with_deprecated(func: str, groups: dict, deprecated: dict, *, warn: bool = True,
+                            stacklevel: int = 3) -> dict:
+    """Options objects of a call with its old flat keywords folded in (the deprecation release of a wide signature).
+
+    ``groups``: keyword -> (options dataclass, value as given: None, an instance or a dict of its fields);
+    ``deprecated``: old keyword -> value, each a field of one of the classes (the first that has it), else
+    ``TypeError``. With ``warn`` each old keyword warns with its new spelling (``f(max_iter=...)`` is deprecated,
+    use ``f(..., options=Opts(max_iter=...))``); without, they are translated silently (a flat settings dict).
+    Returns keyword -> options object.
+    """
+    import warnings
+    from dataclasses import fields, replace
+
+    out = {k: options_object(v, cls, k) for k, (cls, v) in groups.items()}
+    owner: dict = {}
+    for k, (cls, _) in groups.items():
+        for f in fields(cls):
+            owner.setdefault(f.name, k)
+    unknown = sorted(set(deprecated) - set(owner))
+    if unknown:
+        raise TypeError(f"{func}() got unexpected keyword argument(s) {unknown}")
+    moved: dict = {k: {} for k in groups}
+    for old, value in deprecated.items():
+        k = owner[old]
+        if warn:
+            warnings.warn(f"{func}({old}=...) is deprecated, use {func}(..., {k}={groups[k][0].__name__}({old}=...))",
+                          DeprecationWarning, stacklevel=stacklevel)
+        moved[k][old] = value
+    return {k: (replace(out[k], **kw) if kw else out[k]) for k, kw in moved.items()}

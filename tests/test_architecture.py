@@ -26,9 +26,7 @@ MAX_PARAMS = 12
 
 #: "module:qualname" -> why it still offends (owner). Remove an entry when the function is fixed.
 KNOWN = {
-    # helper "refine": options objects for the EA and the refiners are theirs
-    "planning/evolution.py:evolve": "24 parameters (refine)",
-    "planning/evolution.py:Evolver.__init__": "15 parameters (refine)",
+    # helper "ms13" (shooting.py, issue 13)
     "planning/shooting.py:ShootingNLP.__init__": "112 lines, 18 parameters (refine)",
     "planning/shooting.py:solve_passes": "205 lines, 25 parameters (refine)",
 }

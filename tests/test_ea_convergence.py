@@ -11,7 +11,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hopopt.planning.evolution import STEP_MAX, STEP_MIN, STEP_UP, VARIANTS, Evolver, Individual, evolve
+from hopopt.planning.evolution import (
+    STEP_MAX,
+    STEP_MIN,
+    STEP_UP,
+    VARIANTS,
+    EvolveOptions,
+    Evolver,
+    Individual,
+    evolve,
+)
 from hopopt.planning.rrt import HopOracle
 
 FIG6_START = [-144.0, 53.21, 84.67]
@@ -20,10 +29,10 @@ FIG6_GOAL = [222.5, -49.89, 49.26]
 
 def _evolver(body, start, goal, seed=0, **kw):
     o = HopOracle(body)
-    opts = dict(max_hop=50.0, delta_range=(25.0, 50.0), rng=np.random.default_rng(seed), rrt_iterations=300,
-                goal_bias=0.1, sigma_pi=None, sigma_gamma=0.1, crossover_rate=0.5, p_delete=0.2, weight="delta_v")
+    opts = dict(delta_range=(25.0, 50.0), rrt_iterations=300, goal_bias=0.1, sigma_pi=None, sigma_gamma=0.1,
+                crossover_rate=0.5, p_delete=0.2, weight="delta_v")
     opts.update(kw)
-    return Evolver(o, start, goal, **opts)
+    return Evolver(o, start, goal, max_hop=50.0, rng=np.random.default_rng(seed), options=EvolveOptions(**opts))
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +102,7 @@ def test_one_fifth_rule_moves_the_step_and_respects_bounds(fig6):
 def test_unknown_variant_is_rejected(fig6):
     body, s, g = fig6
     with pytest.raises(ValueError, match="variant='fast'.*paper"):
-        evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(0), variant="fast")
+        evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(0), options={"variant": "fast"})
     assert set(VARIANTS) == {"paper", "converge", "converge_inject"}
     assert VARIANTS["converge_inject"] == {**VARIANTS["converge"], "pack_inject": True}
 
@@ -103,8 +112,9 @@ def test_pack_inject_recuts_the_injected_samples(fig6):
     origin "inject"); the callback sees them and the run stays elitist."""
     body, s, g = fig6
     seen = []
-    r = evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(5), population=2, generations=1,
-               inject=2, delta_range=(25.0, 50.0), variant="paper", pack_inject=True,
+    r = evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(5),
+               options=EvolveOptions(population=2, generations=1, inject=2, delta_range=(25.0, 50.0),
+                                     variant="paper", pack_inject=True),
                callback=lambda gen, pop, children, new: seen.extend(new))
     assert r.success and len(seen) == 2
     for ind in seen:
@@ -133,9 +143,11 @@ def test_converge_variant_reaches_the_minimum_hop_count_on_every_seed(short_leg)
     """Same budget (N = 6, 8 generations): the paper's operators stay at 4 hops, the converge variant
     reaches 3 on both seeds, is cheaper, and its two seeds agree within 2 %; the best is monotone (elitism)."""
     body, s, g = short_leg
-    kw = dict(max_hop=50.0, population=6, generations=8, delta_range=(25.0, 50.0))
-    paper = evolve(HopOracle(body), s, g, rng=np.random.default_rng(0), variant="paper", **kw)
-    conv = [evolve(HopOracle(body), s, g, rng=np.random.default_rng(sd), variant="converge", **kw) for sd in (0, 1)]
+    kw = dict(population=6, generations=8, delta_range=(25.0, 50.0))
+    paper = evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(0),
+                   options=EvolveOptions(variant="paper", **kw))
+    conv = [evolve(HopOracle(body), s, g, max_hop=50.0, rng=np.random.default_rng(sd),
+                   options=EvolveOptions(variant="converge", **kw)) for sd in (0, 1)]
     assert paper.success and all(r.success for r in conv)
     for r in (paper, *conv):
         assert (np.diff(r.history_best) <= 0).all()             # elitist: never worse

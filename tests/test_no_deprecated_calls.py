@@ -19,6 +19,7 @@ import os
 import subprocess
 import sys
 import warnings
+from dataclasses import fields
 from pathlib import Path
 
 import pytest
@@ -30,10 +31,17 @@ def _deprecated_sets() -> dict:
     from hopopt.dynamics import _DEPRECATED as PROP
     from hopopt.hop import _DIRECT
     from hopopt.hop import _MOVED as HOP
+    from hopopt.planning.evolution import EvolveOptions
     from hopopt.planning.plan import _MOVED as PLAN
+    from hopopt.planning.refine import IpoptOptions, RefineOptions
+    from hopopt.planning.scp import SCPOptions
+
+    def names(*classes):
+        return {f.name for c in classes for f in fields(c)}
 
     return {"plan_path": set(PLAN), "solve_hop": {k for k in HOP if k not in _DIRECT}, "propagate": set(PROP),
-            "deploy": {"hop_tof", "cone_deg", "hop_options"}}
+            "deploy": {"hop_tof", "cone_deg", "hop_options"}, "refine_ipopt": names(RefineOptions, IpoptOptions),
+            "refine_scp": names(RefineOptions, SCPOptions), "evolve": names(EvolveOptions)}
 
 
 def deprecated_keywords(src: str, where: str) -> list[str]:

@@ -289,3 +289,56 @@ def test_batch_gravity_callback_values_and_block_jacobian():
     assert np.abs(J).max() == 0.0
     with pytest.raises(RuntimeError, match="non-finite"):
         bg.fn(np.full((3, R.shape[1]), np.nan))
+
+
+# ---------------------------------------------------------------------------------------- options objects
+def test_options_objects_and_their_deprecated_keywords(sphere):
+    """The old flat keywords still work for one release: each warns (at the caller) with its new spelling and
+    gives the same result bit for bit; unknown keywords and bad fields are named."""
+    from hopopt.planning.scp import SCPOptions
+
+    nodes, radial, _ = vertex_pair(sphere, 40.0)
+    new = refine_scp(sphere, nodes, [3000.0], normals=radial, options=RefineOptions(polish=False, max_iter=3),
+                     scp=SCPOptions(trust0=0.2))
+    with pytest.warns(DeprecationWarning, match="is deprecated") as rec:
+        old = refine_scp(sphere, nodes, [3000.0], normals=radial, polish=False, max_iter=3, trust0=0.2)
+    assert {r.filename for r in rec} == {__file__}
+    assert sorted(str(r.message) for r in rec) == [
+        f"refine_scp({k}=...) is deprecated, use refine_scp(..., {g}({k}=...))"
+        for k, g in (("max_iter", "options=RefineOptions"), ("polish", "options=RefineOptions"),
+                     ("trust0", "scp=SCPOptions"))]
+    assert np.array_equal(old.v0s, new.v0s) and np.array_equal(old.tofs, new.tofs)
+    assert old.stats["history"] == new.stats["history"]
+    # dicts work as options, flat keywords override an object's field
+    same = refine_scp(sphere, nodes, [3000.0], normals=radial, options={"polish": False, "max_iter": 3},
+                      scp={"trust0": 0.2})
+    assert np.array_equal(same.v0s, new.v0s)
+    with pytest.raises(TypeError, match="refine_ipopt.*'integrater'"):
+        refine_ipopt(sphere, nodes, [3000.0], integrater="rk4")
+    with pytest.raises(ValueError, match="options has unknown keys.*'polsh'"):
+        refine_ipopt(sphere, nodes, [3000.0], options={"polsh": False})
+    with pytest.raises(ValueError, match="integrator='euler'"):
+        IpoptOptions(integrator="euler")
+    with pytest.raises(ValueError, match="max_cone_deg"):
+        RefineOptions(max_cone_deg=90.0)
+
+
+def test_refine_keywords_sorts_a_flat_dict():
+    """plan_path's refine={...} in the current spelling: fields into their objects, path keywords kept, defaults
+    yielding to a flat key and to an options object (the caller's whole choice for its fields)."""
+    from hopopt.planning.refine import refine_keywords
+    from hopopt.planning.scp import SCPOptions
+
+    kw = refine_keywords({"max_iter": 50, "n_intervals": 2, "verify": None, "v0": "V", "progress": True})
+    assert kw == {"v0": "V", "progress": True, "options": RefineOptions(max_iter=50),
+                  "ipopt": IpoptOptions(n_intervals=2, verify=None)}
+    kw = refine_keywords({"max_cone_deg": 40.0}, "scp", defaults={"max_cone_deg": 43.0, "polish": False,
+                                                                  "max_hop": 9.0})
+    assert kw == {"max_hop": 9.0, "options": RefineOptions(max_cone_deg=40.0, polish=False), "scp": SCPOptions()}
+    mine = RefineOptions(max_iter=7)
+    kw = refine_keywords({"options": mine}, defaults={"max_cone_deg": 43.0, "verify": None})
+    assert kw["options"] is mine and kw["ipopt"] == IpoptOptions(verify=None)
+    kw = refine_keywords({"options": mine, "polish": False})
+    assert kw["options"] == RefineOptions(max_iter=7, polish=False)
+    with pytest.raises(TypeError, match="miss_tol"):
+        refine_keywords({"miss_tol": 1e-3}, "ipopt")

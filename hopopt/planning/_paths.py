@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import inspect
 import time
-import warnings
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .._validate import options_object
+from .._validate import options_object, options_with_deprecated
 from ..constraints import Violation  # the one violation record (defined there since issue 16)
 from ..geometry import local_normals
 from ..hop import HopError, HopOptions, solve_hop
@@ -133,30 +132,10 @@ class RefineOptions:
         return options_object(value, cls, name)
 
 
-def _fold_options(func: str, groups: dict, deprecated: dict, *, warn: bool = True, stacklevel: int = 3) -> dict:
-    """Options objects of a refiner call with its old flat keywords folded in.
-
-    ``groups``: keyword -> (options class, value as given); ``deprecated``: old keyword -> value, each the
-    field of one of the classes (the first that has it). With ``warn`` each old keyword warns with its new
-    spelling (``refine_ipopt(max_iter=...)`` -> ``refine_ipopt(..., options=RefineOptions(max_iter=...))``);
-    without, they are translated silently (:func:`refine_keywords` for plan_path's ``refine`` dict).
-    """
-    out = {k: cls.coerce(v, k) for k, (cls, v) in groups.items()}
-    owner = {}
-    for k, (cls, _) in groups.items():
-        for f in fields(cls):
-            owner.setdefault(f.name, k)
-    unknown = sorted(set(deprecated) - set(owner))
-    if unknown:
-        raise TypeError(f"{func}() got unexpected keyword argument(s) {unknown}")
-    moved: dict = {k: {} for k in groups}
-    for old, value in deprecated.items():
-        k = owner[old]
-        if warn:
-            warnings.warn(f"{func}({old}=...) is deprecated, use {func}(..., {k}={groups[k][0].__name__}({old}=...))",
-                          DeprecationWarning, stacklevel=stacklevel)
-        moved[k][old] = value
-    return {k: (replace(out[k], **kw) if kw else out[k]) for k, kw in moved.items()}
+def _fold_options(func: str, groups: dict, deprecated: dict, *, warn: bool = True, stacklevel: int = 4) -> dict:
+    """The refiners' options objects with their old flat keywords folded in (:func:`hopopt._validate.
+    options_with_deprecated`; ``stacklevel`` 4 points a warning at the refiner's caller)."""
+    return options_with_deprecated(func, groups, deprecated, warn=warn, stacklevel=stacklevel)
 
 
 def _signature_with_deprecated(fn, classes):

@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validate import options_object, options_with_deprecated
 from .rrt import Edge, HopOracle, surface_rrt
 
 log = logging.getLogger(__name__)
@@ -180,30 +181,122 @@ class EAResult:
     history_step: np.ndarray = field(default_factory=lambda: np.array([]))
 
 
+@dataclass(frozen=True)
+class EvolveOptions:
+    """The settings of one evolutionary run (:func:`evolve`, :class:`Evolver`); the names match
+    :class:`hopopt.planning.EAOptions` (population, generations, inject, delta_range) and
+    :class:`hopopt.planning.SearchOptions` (goal_bias, weight; ``rrt_iterations`` is its ``iterations``).
+
+    Attributes
+    ----------
+    population : int
+        N, individuals kept per generation.
+    generations : int
+        Generations after the initial population.
+    delta_range : (a, b) float [m], optional
+        Delta ~ U(a, b) for each RRT sample (default fixed Delta = max_hop); b <= max_hop.
+    inject : int, optional
+        RRT samples added per generation (default N // 2).
+    rrt_iterations : int
+        RRT iteration budget per sample.
+    goal_bias : float
+        Probability that an RRT sample's random state is the goal.
+    sigma_pi : float [m], optional
+        Standard deviation of vertex mutation per axis (default 0.1 max_hop).
+    sigma_gamma : float
+        Relative standard deviation of tau mutation.
+    crossover_rate, p_delete : float
+        Probabilities of a crossover per child and of a vertex deletion per mutation.
+    weight : {"delta_v", "chord"}
+        The RRT samples' edge weight.
+    max_sample_attempts : int, optional
+        RRT samples tried for the initial population (default 3 N).
+    variant : {"paper", "converge", "converge_inject"}
+        Operator set (module docstring, :data:`VARIANTS`).
+    p_pack, adapt_sigma, pack_inject : optional
+        Override the variant's pack probability per child, its 1/5 success rule, and whether each injected RRT
+        sample is re-cut by the pack operator before it is evaluated.
+    """
+
+    population: int = 10
+    generations: int = 20
+    delta_range: tuple | None = None
+    inject: int | None = None
+    rrt_iterations: int = 300
+    goal_bias: float = 0.1
+    sigma_pi: float | None = None
+    sigma_gamma: float = 0.1
+    crossover_rate: float = 0.5
+    p_delete: float = 0.2
+    weight: str = "delta_v"
+    max_sample_attempts: int | None = None
+    variant: str = "paper"
+    p_pack: float | None = None
+    adapt_sigma: bool | None = None
+    pack_inject: bool | None = None
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant={self.variant!r}: use one of {tuple(VARIANTS)}")
+
+    @classmethod
+    def coerce(cls, value, name: str = "options"):
+        return options_object(value, cls, name)
+
+    def resolved(self, name: str) -> float | bool:
+        """``p_pack``, ``adapt_sigma`` or ``pack_inject``: the field, or the variant's value when it is None."""
+        v = getattr(self, name)
+        if v is None:
+            return VARIANTS[self.variant][name]
+        return float(v) if name == "p_pack" else bool(v)
+
+
+#: :func:`evolve`'s own keywords (never moved into EvolveOptions)
+_DIRECT = ("progress", "callback", "hop_penalty")
+
+
+def evolve_keywords(kwargs: dict, defaults: dict | None = None) -> dict:
+    """Keyword arguments of :func:`evolve` in its current spelling, from a flat dict of settings
+    (``plan_path``'s ``EAOptions.evolve``, e.g. ``{"variant": "converge", "hop_penalty": pen}``): the fields of
+    :class:`EvolveOptions` go into ``options=`` (merged into an ``options`` entry: a flat key overrides its
+    field), ``progress``, ``callback`` and ``hop_penalty`` stay. ``defaults`` (flat) apply where ``kwargs``
+    sets nothing (neither the key nor an ``options`` object, which is the caller's whole choice)."""
+    kw = dict(kwargs)
+    for k, v in (defaults or {}).items():
+        if k not in kw and (k in _DIRECT or kw.get("options") is None):
+            kw[k] = v
+    opts = kw.pop("options", None)
+    direct = {k: kw.pop(k) for k in list(kw) if k in _DIRECT}
+    return {**direct, **options_with_deprecated("evolve", {"options": (EvolveOptions, opts)}, kw, warn=False)}
+
+
 class Evolver:
     """State of one evolutionary run (see :func:`evolve`)."""
 
-    def __init__(self, oracle: HopOracle, start, goal, *, max_hop: float, delta_range, rng, rrt_iterations: int,
-                 goal_bias: float, sigma_pi: float | None, sigma_gamma: float, crossover_rate: float,
-                 p_delete: float, weight: str, p_pack: float = 0.0, adapt_sigma: bool = False):
+    def __init__(self, oracle: HopOracle, start, goal, *, max_hop: float, rng,
+                 options: EvolveOptions | dict | None = None, **deprecated):
+        """``options``: :class:`EvolveOptions` (``p_pack``, ``adapt_sigma`` default to the variant's); the old
+        keywords (``delta_range=``, ``sigma_pi=``, ...) still work for one release, with a DeprecationWarning."""
+        o = options_with_deprecated("Evolver", {"options": (EvolveOptions, options)}, deprecated)["options"]
+        self.options = o
         self.o = oracle
         self.body = oracle.body
         self.start = np.asarray(start, float)
         self.goal = np.asarray(goal, float)
         self.max_hop = float(max_hop)
-        self.delta_range = delta_range
+        self.delta_range = (max_hop, max_hop) if o.delta_range is None else o.delta_range
         self.rng = rng
-        self.rrt_iterations = int(rrt_iterations)
-        self.goal_bias = goal_bias
-        self.sigma_pi = 0.1 * self.max_hop if sigma_pi is None else float(sigma_pi)
-        self.sigma_gamma = float(sigma_gamma)
-        self.crossover_rate = float(crossover_rate)
-        self.p_delete = float(p_delete)
-        self.p_pack = float(p_pack)
-        self.adapt_sigma = bool(adapt_sigma)
+        self.rrt_iterations = int(o.rrt_iterations)
+        self.goal_bias = o.goal_bias
+        self.sigma_pi = 0.1 * self.max_hop if o.sigma_pi is None else float(o.sigma_pi)
+        self.sigma_gamma = float(o.sigma_gamma)
+        self.crossover_rate = float(o.crossover_rate)
+        self.p_delete = float(o.p_delete)
+        self.p_pack = o.resolved("p_pack")
+        self.adapt_sigma = o.resolved("adapt_sigma")
         #: factor on sigma_pi and sigma_gamma (1/5 success rule when adapt_sigma)
         self.step = 1.0
-        self.weight = weight
+        self.weight = o.weight
         self.cone_max = oracle.limits.max_cone
         self.samples = 0
         self.last_message = ""
@@ -378,14 +471,13 @@ class Evolver:
         return pop[i] if (pop[i].cost, i) <= (pop[j].cost, j) else pop[j]
 
 
-def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: int = 10, generations: int = 20,
-           delta_range=None, inject: int | None = None, rrt_iterations: int = 300, goal_bias: float = 0.1,
-           sigma_pi: float | None = None, sigma_gamma: float = 0.1, crossover_rate: float = 0.5,
-           p_delete: float = 0.2, weight: str = "delta_v", progress: bool = False,
-           max_sample_attempts: int | None = None, variant: str = "paper", p_pack: float | None = None,
-           adapt_sigma: bool | None = None, pack_inject: bool | None = None, callback=None,
-           hop_penalty=None) -> EAResult:
+def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, options: EvolveOptions | dict | None = None,
+           progress: bool = False, callback=None, hop_penalty=None, **deprecated) -> EAResult:
     """Evolve multi-hop paths from ``start`` to ``goal`` (Figure 5).
+
+    A pipeline of named stages: :func:`_initial_population` (RRT samples, evaluated and selected), then per
+    generation :func:`_generation` (children by tournament, crossover and mutation; injected RRT samples; the
+    fittest N survive).
 
     Parameters
     ----------
@@ -396,59 +488,28 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
     max_hop : float [m]
         Hop range: no hop chord may exceed it.
     rng : numpy.random.Generator
-    population : int
-        N, individuals kept per generation.
-    generations : int
-        Generations after the initial population.
-    delta_range : (a, b) float [m], optional
-        Delta ~ U(a, b) for each RRT sample (default fixed Delta = max_hop); b <= max_hop.
-    inject : int, optional
-        RRT samples added per generation (default N // 2).
-    sigma_pi : float [m]
-        Standard deviation of vertex mutation per axis (default 0.1 max_hop).
-    sigma_gamma : float
-        Relative standard deviation of tau mutation.
-    crossover_rate, p_delete : float
-        Probabilities of a crossover per child and of a vertex deletion per mutation.
+    options : EvolveOptions or dict, optional
+        Population, generations, the RRT samples, the operators and the variant (:class:`EvolveOptions`).
     progress : bool
         tqdm bar over generations.
-    max_sample_attempts : int, optional
-        RRT samples tried for the initial population (default 3 N).
-    variant : {"paper", "converge", "converge_inject"}
-        Operator set (module docstring, :data:`VARIANTS`).
-    p_pack, adapt_sigma, pack_inject : optional
-        Override the variant's pack probability per child, its 1/5 success rule, and whether each
-        injected RRT sample is re-cut by the pack operator before it is evaluated.
     callback : callable, optional
         ``callback(generation, population, children, injected)`` after each generation's selection
         (``Individual.born`` and ``Individual.parent_cost`` tell survivors and successes apart).
     hop_penalty : callable, optional
         ``hop_penalty(edge) -> float`` [m/s] added to the cost of every converged hop, e.g.
         :class:`hopopt.touchdown.LandingPenalty` (post-contact travel); None (default) leaves the cost as above.
+    **deprecated
+        The fields of :class:`EvolveOptions` as keywords still work for one release, with a
+        ``DeprecationWarning`` naming the new spelling.
     """
     t0 = time.perf_counter()
-    if variant not in VARIANTS:
-        raise ValueError(f"variant={variant!r}: use one of {tuple(VARIANTS)}")
-    p_pack = VARIANTS[variant]["p_pack"] if p_pack is None else float(p_pack)
-    adapt_sigma = VARIANTS[variant]["adapt_sigma"] if adapt_sigma is None else bool(adapt_sigma)
-    pack_inject = VARIANTS[variant]["pack_inject"] if pack_inject is None else bool(pack_inject)
-    if delta_range is None:
-        delta_range = (max_hop, max_hop)
-    ev = Evolver(oracle, start, goal, max_hop=max_hop, delta_range=delta_range, rng=rng,
-                 rrt_iterations=rrt_iterations, goal_bias=goal_bias, sigma_pi=sigma_pi, sigma_gamma=sigma_gamma,
-                 crossover_rate=crossover_rate, p_delete=p_delete, weight=weight, p_pack=p_pack,
-                 adapt_sigma=adapt_sigma)
+    o = options_with_deprecated("evolve", {"options": (EvolveOptions, options)}, deprecated)["options"]
+    ev = Evolver(oracle, start, goal, max_hop=max_hop, rng=rng, options=o)
     ev.hop_penalty = hop_penalty
-    N = int(population)
-    n_inject = N // 2 if inject is None else int(inject)
-    attempts = max_sample_attempts if max_sample_attempts is not None else 3 * N
-    pop: list[Individual] = []
-    for _ in range(attempts):
-        if len(pop) >= N:
-            break
-        ind = ev.rrt_sample(verify=True, origin="rrt")
-        if ind is not None:
-            pop.append(ind)
+    N = int(o.population)
+    n_inject = N // 2 if o.inject is None else int(o.inject)
+    attempts = o.max_sample_attempts if o.max_sample_attempts is not None else 3 * N
+    pop = _initial_population(ev, N, attempts)
     t_rrt = time.perf_counter() - t0
     if not pop:
         return EAResult(None, None, np.array([]), np.array([]), np.array([], dtype=int), [], False,
@@ -461,36 +522,11 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
     hs = [1.0]
     t1 = time.perf_counter()
     from tqdm.auto import tqdm
+    generations = o.generations
     bar = tqdm(range(int(generations)), desc="EA", unit="gen", disable=not progress, leave=False)
     for _g in bar:
-        children = []
-        for _ in range(N):
-            a = ev.tournament(pop)
-            if ev.rng.random() < ev.crossover_rate and len(pop) > 1:
-                b = ev.tournament(pop)
-                c = ev.crossover(a, b) if b is not a else ev.copy(a)
-                pc = min(a.cost, b.cost)
-            else:
-                c = ev.copy(a)
-                pc = a.cost
-            c = ev.mutate(c)
-            c.born, c.parent_cost = _g + 1, pc
-            children.append(c)
         hs.append(ev.step)
-        new = []
-        for _ in range(n_inject):
-            ind = ev.rrt_sample(verify=False, origin="inject")
-            if ind is not None and pack_inject:
-                packed = ev.pack(ind.nodes, forward=bool(ev.rng.random() < 0.5))
-                if packed is not None:
-                    packed.origin = "inject"
-                    ind = packed
-            if ind is not None:
-                ind.born = _g + 1
-                new.append(ind)
-        ev.evaluate(children + new)
-        ev.adapt(children)
-        pop = _select(pop + children + new, N)
+        pop, children, new = _generation(ev, pop, _g, N, n_inject, o.resolved("pack_inject"))
         best = _best_feasible(pop, best)
         hb.append(pop[0].cost)
         hm.append(float(np.mean([p.cost for p in pop])))
@@ -505,6 +541,50 @@ def evolve(oracle: HopOracle, start, goal, *, max_hop: float, rng, population: i
            if ok else f"no feasible individual after {generations} generations (best J {pop[0].cost:.4g})")
     return EAResult(best, pop[0], np.array(hb), np.array(hm), np.array(hf, dtype=int), pop, ok, msg,
                     int(generations), ev.samples, timings, np.array(hs))
+
+
+def _initial_population(ev: Evolver, N: int, attempts: int) -> list[Individual]:
+    """Up to N verified RRT samples, from at most ``attempts`` tries."""
+    pop: list[Individual] = []
+    for _ in range(attempts):
+        if len(pop) >= N:
+            break
+        ind = ev.rrt_sample(verify=True, origin="rrt")
+        if ind is not None:
+            pop.append(ind)
+    return pop
+
+
+def _generation(ev: Evolver, pop: list[Individual], g: int, N: int, n_inject: int, pack_inject: bool):
+    """One generation: N children, ``n_inject`` new RRT samples, evaluation, step adaptation and selection;
+    (survivors, children, injected)."""
+    children = []
+    for _ in range(N):
+        a = ev.tournament(pop)
+        if ev.rng.random() < ev.crossover_rate and len(pop) > 1:
+            b = ev.tournament(pop)
+            c = ev.crossover(a, b) if b is not a else ev.copy(a)
+            pc = min(a.cost, b.cost)
+        else:
+            c = ev.copy(a)
+            pc = a.cost
+        c = ev.mutate(c)
+        c.born, c.parent_cost = g + 1, pc
+        children.append(c)
+    new = []
+    for _ in range(n_inject):
+        ind = ev.rrt_sample(verify=False, origin="inject")
+        if ind is not None and pack_inject:
+            packed = ev.pack(ind.nodes, forward=bool(ev.rng.random() < 0.5))
+            if packed is not None:
+                packed.origin = "inject"
+                ind = packed
+        if ind is not None:
+            ind.born = g + 1
+            new.append(ind)
+    ev.evaluate(children + new)
+    ev.adapt(children)
+    return _select(pop + children + new, N), children, new
 
 
 def _select(pool: list[Individual], n: int) -> list[Individual]:

@@ -42,7 +42,7 @@ from .. import _validate as V
 from .._validate import positive
 from ..constraints import PAPER_LIMITS, SNAP_SILENT, HopLimits, surface_point
 from ..hop import HopOptions, solve_hop
-from .evolution import evolve
+from .evolution import evolve, evolve_keywords
 from .rrt import HopOracle, surface_rrt
 
 log = logging.getLogger(__name__)
@@ -318,7 +318,10 @@ class EAOptions(_Checked):
     delta_range : (a, b) float [m], optional
         The RRT samples' Delta ~ U(a, b), b <= max_hop (paper, Figure 6); default fixed max_hop.
     evolve : dict, optional
-        More keyword arguments of :func:`hopopt.planning.evolution.evolve`, e.g. ``{"variant": "paper"}``.
+        More settings of :func:`hopopt.planning.evolution.evolve`: fields of
+        :class:`~hopopt.planning.evolution.EvolveOptions` by name (``{"variant": "converge"}``; they take
+        precedence over the fields above), an ``"options"`` entry (an ``EvolveOptions``, used as it is), and
+        ``callback`` / ``hop_penalty`` (:func:`~hopopt.planning.evolution.evolve_keywords` sorts them).
     """
 
     population: int = 10
@@ -521,9 +524,10 @@ def _search_leg(pb: _Problem, s: _Search, a, b):
             return r.message
         return r.path, r.tofs, [e.v0 for e in r.edges], None
     dr = None if ea.delta_range is None else (min(ea.delta_range[0], s.max_hop), min(ea.delta_range[1], s.max_hop))
-    er = evolve(s.oracle, a, b, max_hop=s.max_hop, rng=pb.rng, population=ea.population,
-                generations=ea.generations, delta_range=dr, inject=ea.inject, rrt_iterations=so.iterations,
-                goal_bias=so.goal_bias, weight=so.weight, progress=pb.progress, **(ea.evolve or {}))
+    kw = evolve_keywords(ea.evolve or {}, defaults=dict(
+        population=ea.population, generations=ea.generations, delta_range=dr, inject=ea.inject,
+        rrt_iterations=so.iterations, goal_bias=so.goal_bias, weight=so.weight, progress=pb.progress))
+    er = evolve(s.oracle, a, b, max_hop=s.max_hop, rng=pb.rng, **kw)
     pb.timings["rrt"] += er.timings["rrt"]
     pb.timings["ea"] += er.timings["ea"]
     pb.stage["ea"].append(er)
