@@ -16,10 +16,10 @@ Variants (keyword arguments of ``evolve``):
   sigma_Gamma = 0.1, N/2 injected RRT samples, truncation to the fittest N);
 * ``adapt``: + the 1/5 success rule on the mutation scales;
 * ``pack``: + the pack mutation (a corridor re-cut into full-range hops), p = 0.1;
-* ``pack+adapt``: both (hopopt's ``evolve(..., variant="converge")``);
+* ``pack+adapt``: both (hopopt's ``EvolveOptions(variant="converge")``);
 * ``pack+adapt-noinject``: both, without the injected samples;
 * ``pack+adapt+packinject``: both, and the injected samples re-cut by the pack operator
-  (``evolve(..., variant="converge_inject")``).
+  (``EvolveOptions(variant="converge_inject")``).
 
 Exit status 1 when the claim for the variant named by ``--claim`` fails: every one of
 its runs ends at the smallest hop count of any run in the study, and (when ``paper`` is

@@ -30,7 +30,7 @@ samples survive. Hop solutions are cached by (r0, rf, tau), so unchanged genes
 are never re-solved; fitness evaluation batches the new hops of a generation
 and may run them in a process pool, which does not change any result.
 
-Two variants (``evolve(..., variant=...)``, measured in docs/ea_convergence.md):
+Two variants (``evolve(..., options=EvolveOptions(variant=...))``, measured in docs/ea_convergence.md):
 
 * ``"paper"``: the operators above with fixed sigma_Pi, sigma_Gamma;
 * ``"converge"``: adds two operators the paper does not describe. The *pack*
