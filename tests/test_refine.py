@@ -342,3 +342,25 @@ def test_refine_keywords_sorts_a_flat_dict():
     assert kw["options"] == RefineOptions(max_iter=7, polish=False)
     with pytest.raises(TypeError, match="miss_tol"):
         refine_keywords({"miss_tol": 1e-3}, "ipopt")
+
+
+def test_polished_hops_are_judged_by_hop_limits():
+    """The refiners' check of their polished hops is HopLimits (one rule): names, tolerance bands, hop index;
+    an arc below the surface is flagged, a positive clearance_min is the NLP's and not re-imposed."""
+    from types import SimpleNamespace
+
+    from hopopt.planning._paths import _hop_violations
+
+    def hop(**kw):
+        base = dict(r0=np.zeros(3), rf=np.array([10.0, 0, 0]), v0=np.array([0.03, 0, 0.04]), success=True,
+                    message="ok", launch_angle=np.radians(30.0), landing_angle=np.radians(40.0), escape_speed=0.1,
+                    clearance=2.0)
+        return SimpleNamespace(**{**base, **kw})
+
+    ok = [hop(), hop(launch_angle=np.radians(45.05), clearance=-5e-4)]   # inside the 0.1 deg / 1 mm bands
+    assert _hop_violations(ok, 45.0, 10.0, 0.5, 0.1, True) == []
+    bad = [hop(), hop(landing_angle=np.radians(45.2), v0=np.array([0.2, 0, 0]), rf=np.array([10.1, 0, 0]),
+                      clearance=-0.01)]
+    got = {(v.name, v.hop) for v in _hop_violations(bad, 45.0, 10.0, 0.0, 0.1, True)}
+    assert got == {("landing_cone", 1), ("escape", 1), ("max_hop", 1), ("clearance", 1)}
+    assert {v.name for v in _hop_violations(bad, 45.0, None, 0.0, 0.1, False)} == {"landing_cone", "clearance"}

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .._validate import options_object, options_with_deprecated
-from ..constraints import Violation  # the one violation record (defined there since issue 16)
+from ..constraints import HopLimits, Violation  # the one rule and the one violation record (issue 16)
 from ..geometry import local_normals
 from ..hop import HopError, HopOptions, solve_hop
 
@@ -269,26 +269,16 @@ def _polish(pbody, nodes, tofs, v0s, tol):
 
 
 def _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape):
-    """Constraint check of verified hops (angles from solve_hop's local normals)."""
-    out = []
-    for i, h in enumerate(hops):
-        for name, ang in (("launch_cone", h.launch_angle), ("landing_cone", h.landing_angle)):
-            ex = np.rad2deg(ang) - max_cone_deg
-            if ex > angle_tol_deg:
-                text = f"{name.replace('_', ' ')} {np.rad2deg(ang):.2f} deg > {max_cone_deg:g} deg"
-                out.append(Violation(name, i, float(ex), "deg", f"hop {i}: {text}", "hop"))
-        if escape and h.delta_v > h.escape_speed:
-            out.append(Violation("escape", i, float(h.delta_v - h.escape_speed), "m/s",
-                                 f"hop {i}: |v0| {h.delta_v:.4g} m/s > escape speed {h.escape_speed:.4g} m/s", "hop"))
-        if max_hop is not None:
-            c = float(np.linalg.norm(h.rf - h.r0))
-            if c > max_hop * (1 + 1e-6):
-                out.append(Violation("max_hop", i, c - max_hop, "m",
-                                     f"hop {i}: chord {c:.4g} m > max_hop {max_hop:g} m", "hop"))
-        if np.isfinite(h.clearance) and h.clearance < min(clearance_min, 0.0) - 1e-3:
-            out.append(Violation("clearance", i, float(-h.clearance), "m",
-                                 f"hop {i}: arc passes {-h.clearance:.3g} m below the surface", "hop"))
-    return out
+    """The polished hops judged by the one admissibility rule, :class:`~hopopt.constraints.HopLimits` (angles from
+    solve_hop's local normals; tolerance bands: ``angle_tol_deg``, 1 mm of clearance, 1e-6 of the chord).
+
+    The arc must not pass below the surface (``clearance_min`` > 0 is the NLP's constraint on its interval
+    nodes and is not re-imposed on the polished arc); hops that did not converge are reported by :func:`_polish`.
+    """
+    lim = HopLimits(max_cone_deg=max_cone_deg, escape="paper" if escape else None,
+                    min_clearance=min(clearance_min, 0.0), max_chord=max_hop, angle_tol_deg=angle_tol_deg,
+                    clearance_tol=1e-3, chord_rtol=1e-6, require_clearance=False)
+    return [v for i, h in enumerate(hops) if h.success for v in lim.violations(h, index=i)]
 
 
 def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
