@@ -309,6 +309,11 @@ def test_options_objects_and_their_deprecated_keywords(sphere):
                      ("trust0", "scp=SCPOptions"))]
     assert np.array_equal(old.v0s, new.v0s) and np.array_equal(old.tofs, new.tofs)
     assert old.stats["history"] == new.stats["history"]
+    a = refine_ipopt(sphere, nodes, [3000.0], normals=radial, options=RefineOptions(polish=False),
+                     ipopt=IpoptOptions(verify=None, max_outer=1))
+    with pytest.warns(DeprecationWarning, match="is deprecated"):
+        b = refine_ipopt(sphere, nodes, [3000.0], normals=radial, polish=False, verify=None, max_outer=1)
+    assert a.success and np.array_equal(a.v0s, b.v0s) and np.array_equal(a.tofs, b.tofs)
     # dicts work as options, flat keywords override an object's field
     same = refine_scp(sphere, nodes, [3000.0], normals=radial, options={"polish": False, "max_iter": 3},
                       scp={"trust0": 0.2})
