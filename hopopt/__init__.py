@@ -32,6 +32,8 @@ _LAZY = {
     # options and limits
     "HopOptions": ".hop", "SearchOptions": ".planning", "EAOptions": ".planning", "VerifyOptions": ".planning",
     "HopLimits": ".constraints", "Violation": ".constraints",
+    "RefineOptions": ".planning.refine", "IpoptOptions": ".planning.refine", "SCPOptions": ".planning.scp",
+    "EvolveOptions": ".planning.evolution",
     # errors
     "HopError": ".hop", "LambertError": ".lambert", "ShapeFormatError": ".io.shapes",
     "ResultFileError": ".io.results", "NativeLibraryError": "._native",
