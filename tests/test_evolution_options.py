@@ -59,3 +59,11 @@ def test_evolve_keywords_sorts_plan_paths_dict():
     mine = EvolveOptions(generations=1)
     kw = evolve_keywords({"options": mine}, defaults={"population": 10, "progress": False})
     assert kw == {"progress": False, "options": mine}
+
+
+@pytest.mark.parametrize("field, value", [("population", 0), ("generations", -1), ("goal_bias", 1.5),
+                                          ("weight", "time"), ("p_pack", 2.0), ("adapt_sigma", "yes"),
+                                          ("delta_range", (50.0, 20.0)), ("sigma_gamma", -0.1)])
+def test_bad_fields_are_named(field, value):
+    with pytest.raises(ValueError, match=f"EvolveOptions.{field}"):
+        EvolveOptions(**{field: value})

@@ -369,3 +369,16 @@ def test_polished_hops_are_judged_by_hop_limits():
     got = {(v.name, v.hop) for v in _hop_violations(bad, 45.0, 10.0, 0.0, 0.1, True)}
     assert got == {("landing_cone", 1), ("escape", 1), ("max_hop", 1), ("clearance", 1)}
     assert {v.name for v in _hop_violations(bad, 45.0, None, 0.0, 0.1, False)} == {"landing_cone", "clearance"}
+
+
+@pytest.mark.parametrize("cls, field, value", [
+    ("RefineOptions", "polish_tol", 0.0), ("RefineOptions", "max_iter", -1), ("RefineOptions", "rtol", 0.5),
+    ("RefineOptions", "escape", "yes"), ("IpoptOptions", "n_intervals", 0), ("IpoptOptions", "hessian", "bfgs"),
+    ("IpoptOptions", "method", "RK4"), ("IpoptOptions", "ipopt_options", "tol=1e-9"),
+    ("SCPOptions", "miss_tol", -1.0), ("SCPOptions", "restore_steps", 1.5), ("SCPOptions", "solver", 3)])
+def test_bad_option_fields_are_named(cls, field, value):
+    from hopopt.planning.scp import SCPOptions
+
+    c = {"RefineOptions": RefineOptions, "IpoptOptions": IpoptOptions, "SCPOptions": SCPOptions}[cls]
+    with pytest.raises(ValueError, match=f"{cls}.{field}"):
+        c(**{field: value})

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .. import _validate as V
 from .._validate import options_object, options_with_deprecated
 from ..constraints import HopLimits, Violation  # the one rule and the one violation record (issue 16)
 from ..geometry import local_normals
@@ -126,10 +127,31 @@ class RefineOptions:
 
     def __post_init__(self):
         _check_common(self.max_cone_deg, self.objective, None, self.clearance_min)
+        _check_fields(self, {
+            "escape": V.boolean, "free_tof": V.boolean, "surface_tol": _with(V.nonnegative, "m"),
+            "polish_tol": _with(V.positive, "m"), "angle_tol_deg": _with(V.nonnegative, "deg"),
+            "node_step": _opt(V.positive, "m"), "max_iter": _opt(V.nonnegative_int), "rtol": _opt(V.rtol)})
 
     @classmethod
     def coerce(cls, value, name: str = "options"):
         return options_object(value, cls, name)
+
+
+def _opt(check, *args):
+    """A checker(value, name) that accepts None and else calls ``check(value, name, *args)``."""
+    return lambda v, n: V.optional(check, v, n, *args)
+
+
+def _with(check, *args):
+    """A checker(value, name) calling ``check(value, name, *args)`` (a unit, the choices)."""
+    return lambda v, n: check(v, n, *args)
+
+
+def _check_fields(obj, checks: dict) -> None:
+    """Check fields of an options dataclass (``checks``: field -> checker(value, name)); the values stay as given,
+    a ValueError names ``Class.field``."""
+    for name, check in checks.items():
+        check(getattr(obj, name), f"{type(obj).__name__}.{name}")
 
 
 def _fold_options(func: str, groups: dict, deprecated: dict, *, warn: bool = True, stacklevel: int = 4) -> dict:

@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import _validate as V
 from .._validate import options_object, options_with_deprecated
 from .rrt import Edge, HopOracle, surface_rrt
 
@@ -238,6 +239,20 @@ class EvolveOptions:
     def __post_init__(self):
         if self.variant not in VARIANTS:
             raise ValueError(f"variant={self.variant!r}: use one of {tuple(VARIANTS)}")
+        for name, check in {
+                "population": V.positive_int, "generations": V.nonnegative_int, "rrt_iterations": V.positive_int,
+                "goal_bias": V.probability, "sigma_gamma": V.nonnegative, "crossover_rate": V.probability,
+                "p_delete": V.probability}.items():
+            check(getattr(self, name), f"EvolveOptions.{name}")
+        for name, check in {  # None: the default (see the attributes)
+                "inject": V.nonnegative_int, "sigma_pi": V.nonnegative, "max_sample_attempts": V.positive_int,
+                "p_pack": V.probability, "adapt_sigma": V.boolean, "pack_inject": V.boolean}.items():
+            V.optional(check, getattr(self, name), f"EvolveOptions.{name}")
+        V.choice(self.weight, "EvolveOptions.weight", ("delta_v", "chord"))
+        if self.delta_range is not None:
+            a, b = (V.positive(x, f"EvolveOptions.delta_range[{i}]", "m") for i, x in enumerate(self.delta_range))
+            if a > b:
+                raise ValueError(f"EvolveOptions.delta_range={tuple(self.delta_range)!r}: need a <= b [m]")
 
     @classmethod
     def coerce(cls, value, name: str = "options"):

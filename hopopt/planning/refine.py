@@ -62,6 +62,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .. import _validate as V
 from ..dynamics import propagate
 from ..geometry import local_normals
 from ._callbacks import _BatchGravity, _callback_classes  # noqa: F401 - shooting.py and tests import them here
@@ -72,14 +73,17 @@ from ._paths import (  # noqa: F401 - re-exported: RefineResult and the shared h
     RefineResult,
     Violation,
     _check_common,
+    _check_fields,
     _finish,
     _fold_options,
+    _opt,
     _path_violations,
     _polish_body,
     _prepare,
     _seed_result,
     _signature_with_deprecated,
     _tof_limits,
+    _with,
 )
 from .intervals import _cvodes_function, _rk4_callback_function, _rk4_function, _rk4_numeric  # noqa: F401
 
@@ -157,12 +161,24 @@ class IpoptOptions:
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator={self.integrator!r}: use one of {INTEGRATORS}")
+        _check_fields(self, {
+            "n_intervals": _opt(V.positive_int), "n_substeps": V.positive_int, "ipopt_options": _dict,
+            "max_outer": _opt(V.nonnegative_int), "speed_eps": _opt(V.positive, "m/s"), "pass_rtol": V.nonnegative,
+            "hessian": _with(V.choice, HESSIANS), "final_rtol": V.rtol, "method": _with(V.choice, ("RK45", "DOP853")),
+            "tof_interval": _opt(V.positive, "s"), "move_tol": _with(V.nonnegative, "m"),
+            "arrival_tol": _with(V.positive, "m")})
 
     @classmethod
     def coerce(cls, value, name: str = "ipopt"):
         from .._validate import options_object
 
         return options_object(value, cls, name)
+
+
+def _dict(v, name):
+    if v is not None and not isinstance(v, dict):
+        raise ValueError(f"{name} must be a dict of Ipopt options (e.g. {{'tol': 1e-10}}), got {type(v).__name__}")
+    return v
 
 
 #: the refiners' own keywords (never moved into an options object)

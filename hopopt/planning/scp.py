@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _validate as V
 from .._validate import options_object
 from ..dynamics import eom, propagate
 from ..geometry import local_normals
@@ -52,14 +53,17 @@ from ._paths import (
     RefineResult,
     Violation,
     _check_common,
+    _check_fields,
     _finish,
     _fixed_chord_violations,
     _fold_options,
+    _opt,
     _plane_basis,
     _polish_body,
     _prepare,
     _signature_with_deprecated,
     _tof_limits,
+    _with,
 )
 
 __all__ = ["SCPOptions", "refine_scp"]
@@ -114,6 +118,13 @@ class SCPOptions:
     penalty: float | None = None
     solver: str = "CLARABEL"
     restore_steps: int = 2
+
+    def __post_init__(self):
+        _check_fields(self, {"miss_tol": _with(V.positive, "m"), "cost_rtol": V.nonnegative, "trust0": V.positive,
+                             "penalty": _opt(V.positive), "restore_steps": V.nonnegative_int})
+        if not isinstance(self.solver, str):
+            raise ValueError(f"SCPOptions.solver must be the name of a cvxpy conic solver (e.g. 'CLARABEL'), "
+                             f"got {type(self.solver).__name__}")
 
     @classmethod
     def coerce(cls, value, name: str = "scp"):
