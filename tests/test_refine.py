@@ -382,3 +382,34 @@ def test_bad_option_fields_are_named(cls, field, value):
     c = {"RefineOptions": RefineOptions, "IpoptOptions": IpoptOptions, "SCPOptions": SCPOptions}[cls]
     with pytest.raises(ValueError, match=f"{cls}.{field}"):
         c(**{field: value})
+
+
+def test_refiners_dynamics_are_the_rotating_frame_eom():
+    """On a spinning body every integrator of the refiners follows hopopt.dynamics.eom, checked against the
+    compiled integrator (propagate, rtol 1e-12): the RK4 callback with its discrete sensitivities (against the
+    STM), the RK4 CasADi graph (same numbers), CVODES, and SCP's arrival acceleration (against a central
+    difference of propagated velocities). Without the Coriolis and centrifugal terms the arc ends 4 m away."""
+    from hopopt.dynamics import propagate
+    from hopopt.planning.intervals import _cvodes_function, _rk4_function, _rk4_numeric
+    from hopopt.planning.scp import _linearise
+
+    b = bodies.sphere(R, 3).with_rotation_period(2 * 3600.0).with_gravity("point_mass")
+    r0 = b.closest_point([R, 0.0, 0.0])[0]
+    v0 = np.array([0.05, 0.01, 0.01])
+    x0, dt = np.r_[r0, v0], 300.0
+    tr = propagate(b, r0, v0, dt, rtol=1e-12, stm=True)
+    assert tr.success
+    Y, S = _rk4_numeric(b.gravity, float(b.spin_rate), 400, x0[None], np.array([dt]), True)
+    assert np.abs(Y[0] - tr.final_state).max() < 1e-9
+    assert np.abs(S[0, :, :6] - tr.stm).max() < 1e-8 * np.abs(tr.stm).max()
+    still, _ = _rk4_numeric(b.gravity, 0.0, 400, x0[None], np.array([dt]), False)
+    assert np.abs(still[0, :3] - tr.final_state[:3]).max() > 1.0   # the spin terms matter here
+    fn, _keep = _rk4_function(b, 1, 400)
+    assert np.allclose(np.asarray(fn(x0[:, None], np.array([[dt]]))).ravel(), Y[0], rtol=1e-13, atol=0)
+    cv, _ = _cvodes_function(b, 1)
+    assert np.abs(np.asarray(cv(x0[:, None], np.array([[dt]]))).ravel() - tr.final_state).max() < 1e-6
+    af = _linearise(b, np.stack([r0, tr.final_state[:3]]), v0[None], np.array([dt]), 1e-12)[0][2]
+    h = 1e-2
+    fd = (propagate(b, r0, v0, dt + h, rtol=1e-12).final_state[3:]
+          - propagate(b, r0, v0, dt - h, rtol=1e-12).final_state[3:]) / (2 * h)
+    assert np.abs(af - fd).max() < 1e-6 * np.abs(af).max()
