@@ -15,6 +15,7 @@ from hopopt.touchdown import (
     impulse,
     landing_travel,
     monte_carlo,
+    SlideOptions,
     plan_rest_points,
     settle,
 )
@@ -119,7 +120,7 @@ def test_friction_slides_downhill_and_stops_where_tan_slope_below_mu(cube200):
     mu = 0.3
     start = np.array([85.0, 0.0, 100.0])
     assert np.tan(_slope(cube200, start)) > mu
-    res = settle(cube200, start, np.zeros(3), contact=ContactModel(e_n=0.5, mu=mu), slide_step=0.1)
+    res = settle(cube200, start, np.zeros(3), contact=ContactModel(e_n=0.5, mu=mu), slide=SlideOptions(step=0.1))
     assert res.success, res.message
     assert res.slide_distance > 10
     assert np.tan(_slope(cube200, res.rest_point)) < mu

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Force", "NativeForce", "ConstantAcceleration", "InertialAcceleration", "PointMass",
-           "TabulatedAcceleration", "CallableForce", "NATIVE_KINDS", "as_forces", "with_correction", "total",
+           "TabulatedAcceleration", "CallableForce", "NATIVE_KINDS", "as_forces", "at_time", "with_correction", "total",
            "total_jacobian", "total_potential", "native_descriptors"]
 
 #: the kinds ``force_eval`` in ``_dop853.c`` evaluates: name -> number (keep both in step)
@@ -140,8 +140,60 @@ class Force:
     def check(self, body) -> None:
         """Raise ``ValueError`` when this force cannot act on ``body`` (e.g. a frame rate that differs)."""
 
+    def at_time(self, t0: float) -> Force:
+        """The same force on a clock started at ``t0`` [s]: ``f.at_time(t0)(t, r, v) == f(t0 + t, r, v)``.
+
+        For an arc that starts at ``t0`` on the force's clock (the second flight of a bounce sequence, a later
+        hop): :func:`hopopt.dynamics.propagate` always starts its arcs at t = 0. Time-independent forces return
+        themselves; the built-in time-dependent kinds return a shifted copy that keeps their compiled form; any
+        other subclass is wrapped (its shifted ``acceleration``, ``casadi``, ``jacobian``, ``potential``; SciPy
+        path). Override it in a subclass whose ``acceleration`` does not depend on ``t``.
+        """
+        t0 = _finite(t0, "t0", "s")
+        return self if t0 == 0.0 else _Shifted(self, t0)
+
     def __call__(self, t, r, v):
         return self.acceleration(t, r, v)
+
+
+class _Shifted(Force):
+    """``force`` read on a clock started at ``dt`` (see :meth:`Force.at_time`)."""
+
+    def __init__(self, force: Force, dt: float):
+        self.force, self.dt = force, float(dt)
+        self.name = force.name
+
+    def acceleration(self, t, r, v):
+        return self.force.acceleration(t + self.dt, r, v)
+
+    def casadi(self, t, r, v):
+        return self.force.casadi(t + self.dt, r, v)
+
+    def jacobian(self, t, r, v):
+        return self.force.jacobian(t + self.dt, r, v)
+
+    def potential(self, t, r):
+        return self.force.potential(t + self.dt, r)
+
+    def check(self, body):
+        self.force.check(body)
+
+    def at_time(self, t0):
+        t0 = _finite(t0, "t0", "s")
+        return self if t0 == 0.0 else _Shifted(self.force, self.dt + t0)
+
+    def __repr__(self):
+        return f"{self.force!r}.at_time({self.dt!r})"
+
+
+def _with(force: Force, **attrs) -> Force:
+    """A shallow copy of ``force`` with ``attrs`` set."""
+    import copy
+
+    out = copy.copy(force)
+    for k, v in attrs.items():
+        setattr(out, k, v)
+    return out
 
 
 class ConstantAcceleration(Force):
@@ -170,6 +222,10 @@ class ConstantAcceleration(Force):
 
     def native(self):
         return NativeForce(NATIVE_KINDS["constant"], (*self.a, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+    def at_time(self, t0):
+        _finite(t0, "t0", "s")
+        return self  # independent of t
 
     def __repr__(self):
         return f"ConstantAcceleration({self.a.tolist()})"
@@ -225,6 +281,11 @@ class InertialAcceleration(Force):
 
     def native(self):
         return NativeForce(NATIVE_KINDS["inertial"], (*self.a, self.spin_rate, self.t0, 0.0, 0.0, 0.0))
+
+    def at_time(self, t0):
+        """A copy turned further by ``t0`` [s] (``t0`` added to its own; compiled like this one)."""
+        t0 = _finite(t0, "t0", "s")
+        return self if t0 == 0.0 else _with(self, t0=self.t0 + t0)
 
     def check(self, body):
         w = float(body.spin_rate)
@@ -296,6 +357,10 @@ class PointMass(Force):
     def native(self):
         return NativeForce(NATIVE_KINDS["point_mass"], (self.gm, *self.position, *self.offset, 0.0))
 
+    def at_time(self, t0):
+        _finite(t0, "t0", "s")
+        return self  # independent of t
+
     def __repr__(self):
         return f"PointMass(gm={self.gm!r}, position={self.position.tolist()}, indirect={self.indirect})"
 
@@ -334,6 +399,11 @@ class TabulatedAcceleration(Force):
     def native(self):
         return NativeForce(NATIVE_KINDS["table"], (0.0,) * NATIVE_PARAMS, self.x, self.c)
 
+    def at_time(self, t0):
+        """A copy with its knots moved back by ``t0`` [s] (the pieces are local in ``t - x_i``: same values)."""
+        t0 = _finite(t0, "t0", "s")
+        return self if t0 == 0.0 else _with(self, x=np.ascontiguousarray(self.x - t0))
+
 
 class CallableForce(Force):
     """Any ``fn(t, r, v) -> (3,)`` [m/s^2] at one point; runs on SciPy's ``solve_ivp`` only.
@@ -357,6 +427,10 @@ class CallableForce(Force):
 
     def jacobian(self, t, r, v):
         return None if self._jac is None else self._jac(t, r, v)
+
+    def at_time(self, t0):
+        t0 = _finite(t0, "t0", "s")
+        return self if t0 == 0.0 else _Shifted(self, t0)
 
 
 def is_piecewise_cubic(disturbance) -> bool:
@@ -404,6 +478,11 @@ def with_correction(pp, disturbance) -> tuple[Force, ...]:
         pp.c[-1] += fs[0].a
         return (TabulatedAcceleration(pp),)
     return (TabulatedAcceleration(pp), *fs)
+
+
+def at_time(forces, t0: float) -> tuple[Force, ...]:
+    """Each of ``forces`` (a sequence of :class:`Force`) on a clock started at ``t0`` [s] (:meth:`Force.at_time`)."""
+    return tuple(f.at_time(t0) for f in forces)
 
 
 def total(forces, t, r, v) -> np.ndarray | None:
@@ -634,6 +713,11 @@ class ExtendedPrimary(Force):
         g0 = e.acceleration[-1] @ rot.T
         u = e.potential[:-1] - pts @ g0
         return float(u[0]) if r.ndim == 1 else u
+
+    def at_time(self, t0):
+        """A copy with ``t0`` [s] added to its own (the primary turned further)."""
+        t0 = _finite(t0, "t0", "s")
+        return self if t0 == 0.0 else _with(self, t0=self.t0 + t0)
 
     def check(self, body):
         w = float(body.spin_rate)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from .contact import ContactModel, impulse
 from .planning import LandingPenalty, RestPrediction, landing_penalty, landing_travel, plan_rest_points
-from .settle import Contact, SettleResult, settle, settle_hop
+from .settle import Contact, SettleResult, SlideOptions, settle, settle_hop
 from .uncertainty import (
                           LinearCovariance,
                           MonteCarloOptions,
@@ -28,6 +28,6 @@ from .uncertainty import (
 )
 
 __all__ = ["Contact", "ContactModel", "LandingPenalty", "LinearCovariance", "MonteCarloOptions", "SettleResult",
-           "TouchdownMonteCarlo", "RestPrediction", "first_contact_covariance", "impulse", "landing_penalty",
+           "SlideOptions", "TouchdownMonteCarlo", "RestPrediction", "first_contact_covariance", "impulse", "landing_penalty",
            "landing_travel", "launch_covariance", "monte_carlo", "plan_rest_points", "settle", "settle_hop",
            "surface_lonlat"]

@@ -152,7 +152,8 @@ class LandingPenalty:
 
 def plan_rest_points(plan, body, contact: ContactModel | None = None, *, n_samples: int = 0,
                      speed_sigma: float = 0.0, angle_sigma: float = 0.0, e_n_range=None, mu_range=None,
-                     seed=None, executor=None, settle_options: dict | None = None) -> list[RestPrediction]:
+                     seed=None, executor=None, settle_options: dict | None = None,
+                     disturbance=None) -> list[RestPrediction]:
     """Predicted rest point (and, with ``n_samples``, spread) of each hop of a plan.
 
     Parameters
@@ -166,6 +167,9 @@ def plan_rest_points(plan, body, contact: ContactModel | None = None, *, n_sampl
     speed_sigma, angle_sigma, e_n_range, mu_range, seed, executor
         See :func:`hopopt.touchdown.monte_carlo` (hop ``i`` uses seed ``seed + i`` when ``seed`` is an int).
     settle_options : dict, optional
+    disturbance : optional
+        Forces besides gravity the hops fly under (e.g. the plan's ``SearchOptions.disturbance``), each hop on
+        its own launch clock (t = 0 at its launch, as :func:`hopopt.solve_hop` flies it).
 
     Returns
     -------
@@ -176,14 +180,15 @@ def plan_rest_points(plan, body, contact: ContactModel | None = None, *, n_sampl
     out = []
     opts = dict(settle_options or {})
     for i, hop in enumerate(hops):
-        res = settle(body, hop.r0, hop.v0, contact=model, **opts)
+        res = settle(body, hop.r0, hop.v0, contact=model, disturbance=disturbance, **opts)
         fc = res.first_contact
         mc = None
         spread, p_esc = np.full(2, np.nan), float("nan")
         if n_samples:
             mc = monte_carlo(body, hop.r0, hop.v0, contact=model, speed_sigma=speed_sigma, angle_sigma=angle_sigma,
                              e_n_range=e_n_range, mu_range=mu_range, n_samples=n_samples,
-                             seed=None if seed is None else int(seed) + i, executor=executor, settle_options=opts)
+                             seed=None if seed is None else int(seed) + i, executor=executor, settle_options=opts,
+                             disturbance=disturbance)
             spread, p_esc = mc.rest_semi_axes, mc.escape_probability
         est = float("nan")
         if fc is not None:

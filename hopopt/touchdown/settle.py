@@ -10,6 +10,12 @@ under local effective gravity, Coriolis and Coulomb friction ``mu N``, until it 
 friction holds (``|g_t| <= mu g_n``, i.e. ``tan(slope) <= mu``). The rover rests at the end of the
 sliding phase; ``rest_time`` = time of that contact + ``tail_time`` + ``slide_time``.
 
+Disturbance forces (``disturbance=``, :mod:`hopopt.dynamics.forces`: a binary's primary, solar radiation
+pressure, ...) act on every flight and in the sliding phase, and enter the local effective gravity of the rest
+criterion. They are read on settle's clock: at settle time ``t`` the force is ``force(t, r, v)``, each flight
+chunk propagated with the forces moved to its own start (:meth:`~hopopt.dynamics.forces.Force.at_time`), so a
+force that turns with time (SRP, a primary spinning in the frame) is continuous across chunks and bounces.
+
 Escape: a flight that finds no contact is continued in chunks of doubling length; it is reported
 as escaped when it leaves ``escape_radius`` or, beyond twice the body's radius, recedes with
 non-negative inertial energy ``|v + w x r|^2 / 2 - U(r)``.
@@ -25,6 +31,7 @@ import numpy as np
 
 from .. import _validate as V
 from ..dynamics import ImpactSearch, Trajectory, jacobi_constant, locate_impact, propagate
+from ..dynamics import forces as F
 from .contact import ContactModel, impulse
 
 log = logging.getLogger(__name__)
@@ -193,10 +200,11 @@ class SettleResult:
         return plot_settle(self, body, **kw)
 
 
-def _effective_gravity(body, r: np.ndarray) -> np.ndarray:
-    """Gravity plus centrifugal acceleration (3,) [m/s^2] at rest in the rotating frame."""
+def _effective_gravity(body, r: np.ndarray, forces=(), t: float = 0.0) -> np.ndarray:
+    """Gravity plus centrifugal acceleration (3,) [m/s^2] at rest in the rotating frame (plus ``forces`` at ``t``)."""
     w2 = body.spin_rate ** 2
-    return body.acceleration(r) + w2 * np.array([r[0], r[1], 0.0])
+    g = body.acceleration(r) + w2 * np.array([r[0], r[1], 0.0])
+    return g + F.total(forces, t, r, np.zeros(3)) if forces else g
 
 
 def _arc_apex_length(body, tr: Trajectory, t_end: float) -> tuple[float, float]:
@@ -215,7 +223,7 @@ def _arc_apex_length(body, tr: Trajectory, t_end: float) -> tuple[float, float]:
     return top, float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
-def _slide(body, model: ContactModel, p, f, v, t, t_end, max_steps, ds):
+def _slide(body, model: ContactModel, p, f, v, t, t_end, max_steps, ds, forces=()):
     """Sliding phase: (status, point, facet, velocity, time, path (k, 3), times (k,), distance)."""
     w = body.omega
     path, times = [p.copy()], [t]
@@ -223,6 +231,8 @@ def _slide(body, model: ContactModel, p, f, v, t, t_end, max_steps, ds):
     for _ in range(max_steps):
         n = model.normal(body, p, f)
         g = _effective_gravity(body, p) - 2.0 * np.cross(w, v)
+        if forces:
+            g = g + F.total(forces, t, p, v)
         gn = float(g @ n)
         v = v - (v @ n) * n
         if gn >= 0:
@@ -261,6 +271,67 @@ def _slide(body, model: ContactModel, p, f, v, t, t_end, max_steps, ds):
     return "budget", p, f, v, t, np.array(path), np.array(times), dist
 
 
+@dataclass(frozen=True)
+class SlideOptions:
+    """The sliding phase of :func:`settle` (after the last bounce that meets the rest criterion).
+
+    Attributes
+    ----------
+    enabled : bool
+        Run it (else the rover rests at the last contact, ``slide_time`` 0).
+    step : float [m]
+        Distance per sliding step (the rest point is resolved to about this).
+    max_steps : int
+        Budget of sliding steps.
+    """
+
+    enabled: bool = True
+    step: float = 0.1
+    max_steps: int = 20000
+
+    def __post_init__(self):
+        object.__setattr__(self, "enabled", V.boolean(self.enabled, "SlideOptions.enabled"))
+        object.__setattr__(self, "step", V.positive(self.step, "SlideOptions.step", "m"))
+        object.__setattr__(self, "max_steps", V.positive_int(self.max_steps, "SlideOptions.max_steps"))
+
+
+#: old settle keyword -> SlideOptions field
+_SLIDE_MOVED = {"max_slide_steps": "max_steps", "slide_step": "step"}
+
+
+def _slide_options(slide, deprecated: dict) -> SlideOptions:
+    """``slide`` (a bool or SlideOptions) with the deprecated ``max_slide_steps`` / ``slide_step`` folded in."""
+    import dataclasses
+    import warnings
+
+    unknown = sorted(set(deprecated) - set(_SLIDE_MOVED))
+    if unknown:
+        raise TypeError(f"settle() got unexpected keyword argument(s) {unknown}")
+    if isinstance(slide, SlideOptions):
+        out = slide
+    elif isinstance(slide, (bool, np.bool_)):
+        out = SlideOptions(enabled=bool(slide))
+    else:
+        raise ValueError(f"slide must be True, False or a hopopt.touchdown.SlideOptions, got {slide!r}")
+    for old, value in deprecated.items():
+        new = _SLIDE_MOVED[old]
+        warnings.warn(f"settle({old}=...) is deprecated, use settle(..., slide=SlideOptions({new}=...))",
+                      DeprecationWarning, stacklevel=3)
+        out = dataclasses.replace(out, **{new: value})
+    return out
+
+
+def _disturbance(disturbance, body) -> tuple:
+    """The forces of ``disturbance`` (checked against ``body``), as :func:`hopopt.dynamics.propagate` takes it."""
+    try:
+        fs = F.as_forces(disturbance)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"disturbance: {exc}") from None
+    for f in fs:
+        f.check(body)
+    return fs
+
+
 @dataclass
 class _Run:
     """Mutable state of one :func:`settle` (the current flight start, what has been found so far)."""
@@ -272,6 +343,7 @@ class _Run:
     max_time: float
     esc_r: float
     rtol: float
+    forces: tuple
     cur_r: np.ndarray
     cur_v: np.ndarray
     cur_t: float
@@ -293,7 +365,7 @@ def _flight_start(s: _Run):
     body, model = s.body, s.model
     q, _, fq = body.surface.closest(s.cur_r[None])
     n0 = model.normal(body, q[0], int(fq[0]))
-    g0 = _effective_gravity(body, q[0])
+    g0 = _effective_gravity(body, q[0], s.forces, s.cur_t)
     gn = -float(g0 @ n0)
     hh = max(float(body.signed_height(s.cur_r)), 0.0)
     vn = float(s.cur_v @ n0)
@@ -322,7 +394,8 @@ def _flight(s: _Run):
             s.msg = f"budget: max_time={s.max_time:g} s reached in flight"
             break
         tr = propagate(body, s.cur_r, s.cur_v, min(chunk, remaining), rtol=s.rtol,
-                       stop_at_impact=ImpactSearch(spacing=spacing, liftoff_height=liftoff))
+                       stop_at_impact=ImpactSearch(spacing=spacing, liftoff_height=liftoff),
+                       **({"disturbance": list(F.at_time(s.forces, s.cur_t))} if s.forces else {}))
         s.nev, s.nfev = s.nev + tr.gravity_evaluations, s.nfev + tr.nfev
         if not tr.success:
             s.status, s.msg = "failed", f"integrator failed at t = {s.cur_t:.6g} s: {tr.message}"
@@ -393,18 +466,23 @@ def _impact(s: _Run, hit, on_surface: bool) -> Contact:
         n = np.asarray(body.mesh.face_normals[fi], float)
     e_n, mu, e_t = model.at(fi)
     v_out, regime = impulse(v_in, n, e_n, mu, e_t)
-    jac = jacobi_constant(body, np.array([np.r_[pi, v_in], np.r_[pi, v_out]]))
+    jac = jacobi_constant(body, np.array([np.r_[pi, v_in], np.r_[pi, v_out]]), _conservative(s.forces, pi))
     c = Contact(time=s.cur_t, point=pi, facet=fi, normal=n, v_in=v_in, v_out=v_out, regime=regime, e_n=e_n,
                 mu=mu, e_t=e_t, apex_height=apex_h, jacobi_in=float(jac[0]), jacobi_out=float(jac[1]))
     s.contacts.append(c)
     return c
 
 
-def _after_contact(s: _Run, c: Contact, slide: bool, max_slide_steps: int, slide_step: float) -> str:
+def _conservative(forces, r) -> tuple:
+    """``forces`` when every one has a potential (then in the contacts' Jacobi integral), else () (the body's)."""
+    return forces if forces and F.total_potential(forces, 0.0, r) is not None else ()
+
+
+def _after_contact(s: _Run, c: Contact, slide: SlideOptions) -> str:
     """Rest criterion, tail and sliding phase after contact ``c``: "bounce", "liftoff" or "done"."""
     body, model = s.body, s.model
     pi, fi, n, v_out, e_n = c.point, c.facet, c.normal, c.v_out, c.e_n
-    gn = -float(_effective_gravity(body, pi) @ n)
+    gn = -float(_effective_gravity(body, pi, s.forces, s.cur_t) @ n)
     vn_out = float(v_out @ n)
     if not (gn > 0 and e_n < 1 and vn_out * vn_out / (2 * gn) < model.rest_height):
         return "bounce"
@@ -412,9 +490,9 @@ def _after_contact(s: _Run, c: Contact, slide: bool, max_slide_steps: int, slide
     tail = 2.0 * vn_out / (gn * (1.0 - e_n))
     vt = v_out - vn_out * n
     t_tail = s.cur_t + tail
-    if slide:
-        st, p, f, vel, ts, path, times, sd = _slide(body, model, pi, fi, vt, t_tail, s.t_end, max_slide_steps,
-                                                    slide_step)
+    if slide.enabled:
+        st, p, f, vel, ts, path, times, sd = _slide(body, model, pi, fi, vt, t_tail, s.t_end, slide.max_steps,
+                                                    slide.step, s.forces)
     else:
         st, p, f, vel, ts, path, times, sd = ("rest", pi, fi, np.zeros(3), t_tail, pi[None], np.array([t_tail]), 0.0)
     s.rest.update(tail=tail, slide_t=ts - t_tail, slide_d=sd, path=path, times=times)
@@ -428,13 +506,13 @@ def _after_contact(s: _Run, c: Contact, slide: bool, max_slide_steps: int, slide
         s.cur_r, s.cur_v, s.cur_t = p, vel, ts
         return "liftoff"
     else:
-        s.msg = f"budget: sliding did not stop within max_time or {max_slide_steps} steps ({sd:.3g} m slid)"
+        s.msg = f"budget: sliding did not stop within max_time or {slide.max_steps} steps ({sd:.3g} m slid)"
     return "done"
 
 
-def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, max_time: float = MAX_TIME,
-           max_contacts: int = 200, escape_radius: float | None = None, rtol: float = 1e-10,
-           slide: bool = True, max_slide_steps: int = 20000, slide_step: float = 0.1) -> SettleResult:
+def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, disturbance=None,
+           max_time: float = MAX_TIME, max_contacts: int = 200, escape_radius: float | None = None,
+           rtol: float = 1e-10, slide: bool | SlideOptions = True, **deprecated) -> SettleResult:
     """Follow a rover from ``(r, v)`` through its bounces until it rests, escapes or runs out of budget.
 
     Parameters
@@ -446,9 +524,13 @@ def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, m
     v : (3,) float [m/s]
         Velocity relative to the rotating surface.
     t : float [s]
-        Start time (contact and rest times are on this clock).
+        Start time (contact and rest times are on this clock, and so are the disturbance forces).
     contact : ContactModel, optional
         Impact law and rest criterion (default ``ContactModel()``: e_n 0.5, mu 0.5, rest below 2 cm).
+    disturbance : Force, sequence of Force, callable, (3,) float [m/s^2] or PPoly, optional
+        Forces besides the body's gravity (:mod:`hopopt.dynamics.forces`), as :func:`hopopt.dynamics.propagate`
+        takes them, read on this function's clock (module docstring): in every flight, the sliding phase and
+        the rest criterion's effective gravity.
     max_time : float [s]
         Budget from ``t``.
     max_contacts : int
@@ -457,11 +539,12 @@ def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, m
         Default 10 body radii.
     rtol : float
         Propagation tolerance.
-    slide : bool
-        Run the sliding phase (else rest at the last contact, ``slide_time`` 0).
-    max_slide_steps : int
-    slide_step : float [m]
-        Distance per sliding step (the rest point is resolved to about this).
+    slide : bool or SlideOptions
+        Run the sliding phase (else rest at the last contact, ``slide_time`` 0); a :class:`SlideOptions` also
+        sets its step [m] and step budget.
+    **deprecated
+        ``max_slide_steps``, ``slide_step`` (now ``slide=SlideOptions(max_steps=..., step=...)``) still work for
+        one release, each with a ``DeprecationWarning``.
 
     Returns
     -------
@@ -474,6 +557,7 @@ def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, m
         Bad arguments, ``r`` inside the body, per-facet parameters that do not match the mesh.
     """
     t_start = time.perf_counter()
+    slide = _slide_options(slide, deprecated)
     V.body(body, "body")
     r = V.vector3(r, "r")
     v = V.vector3(v, "v", "m/s")
@@ -485,13 +569,13 @@ def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, m
     max_time = V.positive(max_time, "max_time", "s")
     max_contacts = V.positive_int(max_contacts, "max_contacts")
     esc_r = ESCAPE_RADII * body.radius if escape_radius is None else V.positive(escape_radius, "escape_radius", "m")
-    slide_step = V.positive(slide_step, "slide_step", "m")
+    forces = _disturbance(disturbance, body)
     h0 = body.signed_height(r)
     if h0 < -1e-6 * body.radius:
         raise ValueError(f"r = {np.round(r, 3).tolist()} m is {-h0:.3g} m inside the body: start on or above the "
                          "surface (e.g. body.closest_point(r)[0])")
     s = _Run(body=body, model=model, t0=t, t_end=t + max_time, max_time=max_time, esc_r=esc_r, rtol=rtol,
-             cur_r=r.copy(), cur_v=v.copy(), cur_t=t)
+             forces=forces, cur_r=r.copy(), cur_v=v.copy(), cur_t=t)
     while s.status == "budget" and not s.msg:
         if len(s.contacts) >= max_contacts:
             s.msg = f"budget: {max_contacts} contacts without coming to rest"
@@ -500,7 +584,7 @@ def settle(body, r, v, t: float = 0.0, *, contact: ContactModel | None = None, m
         if hit is None:
             break
         c = _impact(s, hit, on_surface)
-        step = _after_contact(s, c, slide, max_slide_steps, slide_step)
+        step = _after_contact(s, c, slide)
         if step == "liftoff":
             continue
         if step == "done":

@@ -114,7 +114,7 @@ class LinearCovariance:
 
 def first_contact_covariance(body, r0, v0, *, speed_sigma: float = 0.0, angle_sigma: float = 0.0,
                              velocity_covariance=None, max_time: float = 3.0e5,
-                             rtol: float = 1e-10) -> LinearCovariance:
+                             rtol: float = 1e-10, disturbance=None) -> LinearCovariance:
     """Linear covariance of the first-contact point for a launch-velocity covariance.
 
     Parameters
@@ -132,6 +132,9 @@ def first_contact_covariance(body, r0, v0, *, speed_sigma: float = 0.0, angle_si
     max_time : float [s]
         Search horizon for the contact.
     rtol : float
+    disturbance : optional
+        Forces besides gravity (:mod:`hopopt.dynamics.forces`), on the launch's clock (t = 0 at ``r0``), in the
+        nominal arc and its STM.
 
     Returns
     -------
@@ -152,7 +155,8 @@ def first_contact_covariance(body, r0, v0, *, speed_sigma: float = 0.0, angle_si
             raise ValueError(f"velocity_covariance must be a symmetric positive semi-definite (3, 3) matrix, "
                              f"got shape {P.shape}")
     nan2 = np.full((2, 2), np.nan)
-    first = settle(body, r0, v0, max_time=V.positive(max_time, "max_time", "s"), max_contacts=1, rtol=rtol)
+    first = settle(body, r0, v0, max_time=V.positive(max_time, "max_time", "s"), max_contacts=1, rtol=rtol,
+                   disturbance=disturbance)
     nev = first.gravity_evaluations
     fcon = first.first_contact
     if fcon is None:
@@ -161,7 +165,8 @@ def first_contact_covariance(body, r0, v0, *, speed_sigma: float = 0.0, angle_si
                                 np.full(2, np.nan), float("nan"), False,
                                 f"no first contact: {first.message}", nev, time.perf_counter() - t0)
     tc, pc, fc, vc = fcon.time, fcon.point, fcon.facet, fcon.v_in
-    st = propagate(body, r0, v0, tc, stm=True, rtol=rtol, dense=False)
+    st = propagate(body, r0, v0, tc, stm=True, rtol=rtol, dense=False,
+                   **({} if disturbance is None else {"disturbance": disturbance}))
     nev += st.gravity_evaluations
     n = np.asarray(body.mesh.face_normals[fc], float)
     phi_rv = st.stm[:3, 3:]
@@ -392,6 +397,9 @@ def _mc_settle_options(o: MonteCarloOptions) -> dict:
     opts = dict(o.settle_options or {})
     allowed = [k for k, p in inspect.signature(settle).parameters.items()
                if p.kind is inspect.Parameter.KEYWORD_ONLY and k != "contact"]
+    if "disturbance" in opts:
+        raise ValueError("settle_options['disturbance']: pass the forces as monte_carlo(..., disturbance=...) "
+                         "(they act on the nominal and every sample)")
     for k in opts:
         if k not in allowed:
             raise ValueError(f"settle_options[{k!r}]: settle has no keyword {k!r}; valid: {', '.join(allowed)}")
@@ -470,7 +478,7 @@ def _mc_scatter(body, r0, nominal, got: dict, n: int) -> dict:
 
 def monte_carlo(body, r0, v0, *, contact: ContactModel | None = None, speed_sigma: float = 0.0,
                 angle_sigma: float = 0.0, e_n_range=None, mu_range=None, n_samples: int, seed,
-                options: MonteCarloOptions | None = None, **run) -> TouchdownMonteCarlo:
+                disturbance=None, options: MonteCarloOptions | None = None, **run) -> TouchdownMonteCarlo:
     """Seeded Monte Carlo of first contacts and rest points over launch errors and contact parameters.
 
     Parameters
@@ -490,6 +498,10 @@ def monte_carlo(body, r0, v0, *, contact: ContactModel | None = None, speed_sigm
     n_samples : int
     seed : int or None
         Root seed (None: fresh entropy, recorded in ``seed``).
+    disturbance : Force or sequence of Force, optional
+        Forces besides gravity (:mod:`hopopt.dynamics.forces`: a binary's primary, SRP, ...) on every sample and
+        the nominal, on the launch's clock (t = 0 at ``r0``; :func:`settle`). Shipped to the workers with the
+        samples, so a process pool needs forces that pickle (the built-in kinds do).
     options : MonteCarloOptions, optional
         How it runs: ``executor``, ``chunksize``, ``first_contact_only``, ``settle_options``, ``progress``.
     **run
@@ -520,6 +532,10 @@ def monte_carlo(body, r0, v0, *, contact: ContactModel | None = None, speed_sigm
     n = V.positive_int(n_samples, "n_samples")
     seed = V.optional(V.nonnegative_int, seed, "seed")
     opts = _mc_settle_options(o)
+    if disturbance is not None:
+        from .settle import _disturbance
+
+        opts["disturbance"] = list(_disturbance(disturbance, body))
     entropy = int(np.random.SeedSequence(seed).entropy)
     draws = [sample_launch(v0, i, entropy, ss, sa, er, mr, model) for i in range(n)]
     vel = np.stack([d[0] for d in draws])
