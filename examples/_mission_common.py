@@ -77,6 +77,18 @@ def plot_arc(ax, to_local, states, *args, **kw):
     ax.plot(*to_local(np.asarray(states)[:, :3]).T, *args, **kw)
 
 
+def draw_plan_panel(ax, body, hops, points, title: str, colors=None) -> None:
+    """A plan's panel: the site around its hops (around ``points`` without hops), each hop's arc, the plan's
+    ``points`` (n, 3) [m] as markers (``colors`` one per point, default black) and ``title``."""
+    pts = np.vstack([h.states[:, :3] for h in hops] or [np.stack(points)])
+    loc = site_frame(pts)
+    draw_site(ax, body, pts, loc)
+    for h in hops:
+        plot_arc(ax, loc, h.states, lw=1.5)
+    ax.scatter(*loc(np.stack(points)).T, c="k" if colors is None else colors, s=12 if colors is None else 25)
+    ax.set_title(title)
+
+
 def save(fig, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

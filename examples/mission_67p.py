@@ -15,7 +15,17 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from _mission_common import draw_site, escape_report, load_or_exit, nearby, plot_arc, save, site_frame, surface_point
+from _mission_common import (
+    draw_plan_panel,
+    draw_site,
+    escape_report,
+    load_or_exit,
+    nearby,
+    plot_arc,
+    save,
+    site_frame,
+    surface_point,
+)
 from _quick import add_quick  # noqa: E402
 
 import hopopt
@@ -49,14 +59,8 @@ def main(argv=None):
     draw_site(ax, body, hop.states[:, :3], loc)
     plot_arc(ax, loc, hop.states, "C0", lw=2)
     ax.set_title(f"67P: a {np.linalg.norm(rf - r0):.0f} m hop in 1 h, |v0| {np.linalg.norm(hop.v0) * 100:.1f} cm/s")
-    ax2 = fig.add_subplot(122, projection="3d")
-    pts = np.vstack([h.states[:, :3] for h in plan.hops] or [np.stack([start, goal])])
-    loc2 = site_frame(pts)
-    draw_site(ax2, body, pts, loc2)
-    for h in plan.hops:
-        plot_arc(ax2, loc2, h.states, lw=1.5)
-    ax2.scatter(*loc2(np.stack([start, goal])).T, c=["g", "r"], s=25)
-    ax2.set_title(f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s")
+    draw_plan_panel(fig.add_subplot(122, projection="3d"), body, plan.hops, [start, goal],
+                    f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s", colors=["g", "r"])
     save(fig, a.out / "mission_67p.png")
     return 0 if hop.success and plan.success else 1
 

@@ -5,7 +5,8 @@
 is one more force (a point mass, or with ``--extended`` its own field spinning at 2.26 h). The same hop is solved
 with and without Didymos; the lone-body launch, flown under Didymos, misses. The plan: hops through two
 waypoints by ``plan_path`` with ``search={"disturbance": system.forces}`` (searched, solved and verified
-under Didymos).
+under Didymos). Touchdown: the hop's bounces and rest point by ``hop.settle(contact, disturbance=system.forces)``,
+against the same launch settled without Didymos.
 
     python examples/mission_dimorphos.py --out out/missions
     python examples/mission_dimorphos.py --out out/missions --quick   # no extended-primary hop (CI)
@@ -19,12 +20,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _mission_common import draw_site, escape_report, nearby, plot_arc, save, site_frame
+from _mission_common import draw_plan_panel, draw_site, escape_report, nearby, plot_arc, save, site_frame
 from _quick import add_quick  # noqa: E402
 
 import hopopt
 from hopopt import bodies
 from hopopt.dynamics import propagate
+from hopopt.touchdown import ContactModel
 
 TOF = 1800.0  # s
 
@@ -54,6 +56,15 @@ def main(argv=None):
     print(f"  without Didymos: |v0| = {np.linalg.norm(alone.v0) * 100:.2f} cm/s, |dv0| = {dv * 100:.3f} cm/s "
           f"({100 * dv / np.linalg.norm(alone.v0):.1f} %); flown under Didymos it misses by "
           f"{np.linalg.norm(miss.final_state[:3] - rf):.2f} m")
+    contact = ContactModel(e_n=0.3, mu=0.6)  # a regolith-like contact (e_n, mu of the touchdown examples)
+    rest = hop.settle(contact, disturbance=system.forces)  # bounces, sliding, rest: all under Didymos
+    rest_alone = hop.settle(contact)
+    print(f"  touchdown under Didymos: {rest.message}; first contact "
+          f"{np.linalg.norm(rest.first_contact.point - rf) * 100:.2f} cm from the target")
+    apart = np.linalg.norm(rest_alone.rest_point - rest.rest_point)
+    off = np.linalg.norm(rest_alone.first_contact.point - rf)
+    print(f"  the same launch settled without Didymos rests {apart:.1f} m away (first contact {off:.2f} m off "
+          "the target)")
     if not a.quick:
         t0 = time.perf_counter()
         ext = bodies.didymos_system(primary="fast")
@@ -75,23 +86,24 @@ def main(argv=None):
     print(f"plan: {len(plan)} hops, sum |v0| = {total * 100:.2f} cm/s, verified under Didymos: {result.success}")
     fig = plt.figure(figsize=(12, 5.5))
     ax = fig.add_subplot(121, projection="3d")
-    loc = site_frame(np.vstack([hop.states[:, :3], miss.states[:, :3]]))
-    draw_site(ax, b, np.vstack([hop.states[:, :3], miss.states[:, :3]]), loc)
+    site = np.vstack([hop.states[:, :3], miss.states[:, :3], *(r.rest_point[None] for r in (rest, rest_alone)
+                                                                if r.success)])
+    loc = site_frame(site)
+    draw_site(ax, b, site, loc)
     plot_arc(ax, loc, hop.states, "C0", lw=2, label="solved under Didymos")
     plot_arc(ax, loc, alone.states, "C1", lw=1, label="solved without Didymos")
     plot_arc(ax, loc, miss.states, "C1--", lw=1, label="that launch flown under Didymos")
+    for res, col, what in ((rest, "C0", "rest under Didymos"), (rest_alone, "C1", "rest without Didymos")):
+        if res.success:
+            t, p = res.sample(40)
+            ax.plot(*loc(p[t >= res.first_contact.time]).T, col, lw=0.8, alpha=0.6)
+            ax.scatter(*loc(res.rest_point[None]).T, c=col, marker="x", s=30, label=what)
     ax.set_title(f"Dimorphos: a {np.linalg.norm(rf - r0):.0f} m hop in {TOF / 60:.0f} min")
     ax.legend(fontsize=7, loc="upper left")
-    ax2 = fig.add_subplot(122, projection="3d")
-    pts = np.vstack([h.states[:, :3] for h in plan])
-    loc2 = site_frame(pts)
-    draw_site(ax2, b, pts, loc2)
-    for h in plan:
-        plot_arc(ax2, loc2, h.states, lw=1.5)
-    ax2.scatter(*loc2(np.stack(legs)).T, c="k", s=12)
-    ax2.set_title(f"{len(plan)} hops under Didymos, sum |v0| {total * 100:.1f} cm/s")
+    draw_plan_panel(fig.add_subplot(122, projection="3d"), b, plan, legs,
+                    f"{len(plan)} hops under Didymos, sum |v0| {total * 100:.1f} cm/s")
     save(fig, a.out / "mission_dimorphos.png")
-    return 0 if hop.success and result.success else 1
+    return 0 if hop.success and result.success and rest.success else 1
 
 
 if __name__ == "__main__":

@@ -11,11 +11,11 @@ from hopopt import EAOptions, SearchOptions, bodies, plan_path, solve_hop
 from hopopt.touchdown import (
     ContactModel,
     LandingPenalty,
+    SlideOptions,
     first_contact_covariance,
     impulse,
     landing_travel,
     monte_carlo,
-    SlideOptions,
     plan_rest_points,
     settle,
 )

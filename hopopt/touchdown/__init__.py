@@ -28,6 +28,6 @@ from .uncertainty import (
 )
 
 __all__ = ["Contact", "ContactModel", "LandingPenalty", "LinearCovariance", "MonteCarloOptions", "SettleResult",
-           "SlideOptions", "TouchdownMonteCarlo", "RestPrediction", "first_contact_covariance", "impulse", "landing_penalty",
-           "landing_travel", "launch_covariance", "monte_carlo", "plan_rest_points", "settle", "settle_hop",
-           "surface_lonlat"]
+           "SlideOptions", "TouchdownMonteCarlo", "RestPrediction", "first_contact_covariance", "impulse",
+           "landing_penalty", "landing_travel", "launch_covariance", "monte_carlo", "plan_rest_points", "settle",
+           "settle_hop", "surface_lonlat"]
