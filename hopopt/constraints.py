@@ -13,7 +13,9 @@ What a hop must provide
 Anything with the attributes of :class:`HopLike`: ``r0``, ``rf`` [m], ``v0`` [m/s] (``None`` when no velocity
 was found), ``success``, ``message``, ``launch_angle``, ``landing_angle`` [rad] (the paper's cone angles from
 the local normals), ``escape_speed`` [m/s] (sqrt(2 U(r0)) on the field that produced ``v0``, or NaN) and
-``clearance`` [m]. :class:`hopopt.hop.HopResult` and :class:`hopopt.planning.rrt.Edge` carry all of them.
+``clearance`` [m]. :class:`hopopt.hop.HopResult` and :class:`hopopt.planning.rrt.Edge` carry all of them. A hop
+whose ``escape_speed`` is the limit under another criterion says so in ``escape_criterion`` (default ``"paper"``:
+an :class:`~hopopt.planning.rrt.Edge` of a search under ``HopLimits(escape="rotating")`` carries the rotating one).
 The angles come with the hop because only its solver knows the normals it used.
 
 The rules (each with its own test in ``tests/test_constraints.py``)
@@ -23,8 +25,9 @@ The rules (each with its own test in ``tests/test_constraints.py``)
     describe an arc that does not reach the target.
 ``escape``
     |v0| < limit + ``speed_tol``, the limit from :func:`hopopt.escape.launch_speed_limit` with the ``escape``
-    criterion (``None``: not checked). For ``"paper"`` the hop's own ``escape_speed`` is used when it is
-    finite (it is that function's value on the field that produced ``v0``); otherwise ``body`` is needed.
+    criterion (``None``: not checked). The hop's own ``escape_speed`` is used when it is finite and its
+    ``escape_criterion`` (default ``"paper"``) is this criterion (it is that function's value on the field that
+    produced ``v0``); otherwise ``body`` is needed.
     A speed equal to the limit is a violation (zero energy is not bound).
 ``launch_cone``, ``landing_cone``
     angle <= ``max_cone_deg`` + ``angle_tol_deg``; a NaN angle is a violation.
@@ -182,13 +185,14 @@ class HopLimits:
     def speed_limit(self, hop, body=None) -> float:
         """Launch-speed limit [m/s] of ``hop`` under ``escape`` (inf when ``escape`` is None).
 
-        For ``"paper"`` the hop's finite ``escape_speed`` is used; otherwise (another criterion, or a hop
-        without one) :func:`hopopt.escape.launch_speed_limit` is evaluated on ``body``.
+        The hop's finite ``escape_speed`` is used when its ``escape_criterion`` (default ``"paper"``) is
+        ``escape``; otherwise (another criterion, or a hop without one) :func:`hopopt.escape.launch_speed_limit`
+        is evaluated on ``body``.
         """
         if self.escape is None:
             return float("inf")
         ve = getattr(hop, "escape_speed", None)
-        if self.escape == "paper" and ve is not None and np.isfinite(ve):
+        if getattr(hop, "escape_criterion", "paper") == self.escape and ve is not None and np.isfinite(ve):
             return float(ve)
         if body is None:
             raise ValueError(f"HopLimits(escape={self.escape!r}) needs body= to evaluate the launch-speed limit "

@@ -802,11 +802,14 @@ class SwarmHops:
         Launch and landing cone half-angle about the surface normal.
     solver_options : dict, optional
         Extra keyword arguments for :func:`hopopt.solve_hop` (e.g. ``tol``).
+    escape : {"paper", "rotating"}
+        Launch-speed criterion of :func:`hopopt.escape.launch_speed_limit` (``HopLimits.escape``).
     """
 
     tof: float | Sequence[float] | None = None
     max_cone_deg: float = 45.0
     solver_options: dict | None = None
+    escape: str = "paper"
 
     def __post_init__(self):
         object.__setattr__(self, "max_cone_deg", self.limits().max_cone_deg)  # checked by HopLimits, in (0, 90]
@@ -820,7 +823,7 @@ class SwarmHops:
 
     def limits(self) -> HopLimits:
         """The admissibility limits of the hops (:class:`hopopt.constraints.HopLimits`: cones, escape, clearance)."""
-        return HopLimits(max_cone_deg=self.max_cone_deg)
+        return HopLimits(max_cone_deg=self.max_cone_deg, escape=self.escape)
 
 
 _SWARM_FIELDS = tuple(f.name for f in fields(SwarmOptions))

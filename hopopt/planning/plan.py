@@ -16,7 +16,8 @@ Pipeline (each stage timed in ``PlanResult.timings``):
    are projected onto its mesh, each hop is solved again from the search
    launch velocity (on the fast field and polished on the exact one when the
    body has the exact field), checked for admissibility on this mesh by
-   ``HopLimits(max_chord=max_hop)`` (speed < escape speed, cones <= 45 deg, clearance > 0, chord <= max_hop)
+   ``HopLimits(max_chord=max_hop, escape=SearchOptions.escape)`` (speed < the escape criterion's limit, cones
+   <= 45 deg, clearance > 0, chord <= max_hop)
    and re-propagated on the exact field with an independent integrator
    (:meth:`HopResult.verify`); misses above ``VerifyOptions.tol`` are reported. A hop
    that fails on the final mesh is retried with a few scaled transfer times.
@@ -41,6 +42,7 @@ import numpy as np
 from .. import _validate as V
 from .._validate import positive
 from ..constraints import PAPER_LIMITS, SNAP_SILENT, HopLimits, surface_point
+from ..escape import CRITERIA
 from ..hop import HopOptions, solve_hop
 from .evolution import evolve
 from .rrt import HopOracle, surface_rrt
@@ -71,7 +73,8 @@ class PlanResult:
     total_dv : float [m/s]
         Sum of launch speeds.
     margins : dict of (n,) float arrays
-        ``escape`` = v_e - |v0| [m/s], ``launch_cone_deg`` / ``landing_cone_deg`` = 45 deg - angle,
+        ``escape`` = v_e - |v0| [m/s] (v_e under ``SearchOptions.escape``), ``launch_cone_deg`` /
+        ``landing_cone_deg`` = 45 deg - angle,
         ``clearance`` [m], ``range`` = max_hop - chord [m], ``verify_miss`` [m]; all > 0 (miss: small) when feasible.
     success : bool
         Every hop converged, is admissible and verified within ``verify_tol``.
@@ -238,6 +241,7 @@ _CHECKS = {
     "inject": lambda v, n: V.optional(V.nonnegative_int, v, n), "delta_range": _delta_range, "evolve": _kwargs,
     "verify_body": lambda v, n: V.optional(V.body, v, n), "tol": lambda v, n: positive(v, n, "m"),
     "surface_tol": lambda v, n: V.nonnegative(v, n, "m"), "snap": V.boolean,
+    "escape": lambda v, n: V.choice(v, n, CRITERIA),
 }
 
 
@@ -290,6 +294,11 @@ class SearchOptions(_Checked):
         :func:`hopopt.solve_hop` takes them. The whole plan flies under them: the search's hops (RRT and EA),
         the final solve and the verifying re-propagation. The refiners (``"ea+refine"``, ``"ea+scp"``) do
         not take forces yet: those methods raise a ValueError with a disturbance.
+    escape : {"paper", "rotating"}
+        The launch-speed criterion of the whole plan (:func:`hopopt.escape.launch_speed_limit`): the paper's
+        ``|v0| < sqrt(2U)`` or the rotating frame's negative inertial energy. It judges the search's edges (the
+        EA's cost too), the final checks and ``PlanResult.margins["escape"]``. The refiners check the paper's in
+        their NLP: ``"ea+refine"`` and ``"ea+scp"`` raise a ValueError with ``"rotating"``.
     """
 
     body: object = None
@@ -305,6 +314,7 @@ class SearchOptions(_Checked):
     rtol: float | None = None
     executor: object = None
     disturbance: object = None
+    escape: str = "paper"
 
 
 @dataclass(frozen=True)
@@ -433,6 +443,10 @@ def _problem(body, start, goal, waypoints, max_hop, method, seed, groups, progre
         if groups["search"].disturbance is not None:
             raise ValueError(f"method={method!r} cannot plan under SearchOptions.disturbance yet (its refiner "
                              "ignores forces): use method='rrt' or 'ea', which fly every stage under them")
+        if groups["search"].escape != "paper":
+            raise ValueError(f"method={method!r} checks the paper's escape criterion sqrt(2U) in its NLP, not "
+                             f"SearchOptions.escape={groups['search'].escape!r}: use method='rrt' or 'ea', or "
+                             "escape='paper'")
     start = V.vector3(start, "start")
     goal = V.vector3(goal, "goal")
     wps = [V.vector3(w, f"waypoints[{i}]") for i, w in enumerate(waypoints)]
@@ -485,7 +499,7 @@ def _search_setup(pb: _Problem) -> _Search:
     oracle = HopOracle(search, tof_mean=so.tof_mean, tof_std=so.tof_std, tof_tries=so.tof_tries,
                        max_cone_deg=45.0 - float(margin), executor=so.executor,
                        **({} if so.rtol is None else {"rtol": so.rtol}),
-                       **({} if so.disturbance is None else {"disturbance": so.disturbance}))
+                       escape=so.escape, **({} if so.disturbance is None else {"disturbance": so.disturbance}))
     spts = [p if gap == 0.0 else search.closest_point(p)[0] for p in pb.pts]
     return _Search(search, gap, margin, pb.max_hop - 2.0 * min(gap, 0.05 * pb.max_hop), oracle, spts)
 
@@ -622,7 +636,7 @@ def _final_nodes(pb: _Problem, s: _Search, path: _Path) -> np.ndarray:
 def _final_hop(pb: _Problem, fields_, r0, rf, tof0: float, v0, i: int, notes: list):
     """Solve hop ``i`` on the planning body, retrying with scaled transfer times; (best hop, solves, evaluations)."""
     fast, exact = fields_
-    dist = pb.search.disturbance
+    dist, limits = pb.search.disturbance, HopLimits(escape=pb.search.escape)
     best, n, ev = None, 0, 0
     f, fallback = 1.0, list(REPAIR_TOF_FACTORS)
     for attempt in range(1 + len(REPAIR_TOF_FACTORS)):
@@ -638,14 +652,14 @@ def _final_hop(pb: _Problem, fields_, r0, rf, tof0: float, v0, i: int, notes: li
         ev += h.gravity_evaluations
         if best is None:
             best = h
-        if h.admissible:
+        if limits.admissible(h, exact):
             best = h
             if attempt:
                 notes.append(f"hop {i}: repaired with tof x{f:.3g}")
             break
         worst = max(h.launch_angle, h.landing_angle)
         cone = PAPER_LIMITS.max_cone
-        if h.success and worst > cone and not h.escapes:
+        if h.success and worst > cone and h.delta_v < limits.speed_limit(h, exact):
             # too flat on this mesh: lengthen the flight toward 3 deg inside the cone (flat-ground tof^2 ~ cot)
             g = math.sqrt(math.tan(min(worst, math.radians(89.0))) / math.tan(cone - math.radians(3.0)))
             f *= min(max(g, 1.05), 2.0)
@@ -669,11 +683,12 @@ def _final_stage(pb: _Problem, s: _Search, path: _Path, fields_) -> _Final:
         ev_final += ev
         hops.append(best)
         misses.append(best.verify(fields_[1], disturbance=pb.search.disturbance) if best.success else float("inf"))
-    limits = HopLimits(max_chord=pb.max_hop)  # the paper's cones, escape and clearance, and the hop range
+    # the paper's cones and clearance, the plan's escape criterion, and the hop range
+    limits = HopLimits(max_chord=pb.max_hop, escape=pb.search.escape)
     cone = limits.max_cone
     chords = np.linalg.norm(np.diff(nodes, axis=0), axis=1)
     margins = {
-        "escape": np.array([h.escape_speed - h.delta_v for h in hops]),
+        "escape": np.array([limits.speed_limit(h, fields_[1]) - h.delta_v for h in hops]),
         "launch_cone_deg": np.array([math.degrees(cone - h.launch_angle) for h in hops]),
         "landing_cone_deg": np.array([math.degrees(cone - h.landing_angle) for h in hops]),
         "clearance": np.array([h.clearance for h in hops]),
@@ -682,7 +697,7 @@ def _final_stage(pb: _Problem, s: _Search, path: _Path, fields_) -> _Final:
     }
     problems = []
     for i, h in enumerate(hops):
-        why = [v.message for v in limits.violations(h)]
+        why = [v.message for v in limits.violations(h, fields_[1])]
         if not misses[i] <= pb.verify.tol:
             why.append(f"exact re-propagation misses by {misses[i]:.3g} m > verify_tol {pb.verify.tol:g} m")
         if why:

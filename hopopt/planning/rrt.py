@@ -46,6 +46,7 @@ from scipy.spatial import cKDTree
 
 from .. import _validate as V
 from ..constraints import PAPER_LIMITS, HopLimits
+from ..escape import CRITERIA, launch_speed_limit
 from ..geometry import local_normals
 from ..hop import HopOptions, arc_clearance, solve_hop
 
@@ -99,6 +100,10 @@ class Edge:
         The shooting method converged.
     message : str
     escape_speed : float [m/s]
+        The launch-speed limit of ``r0`` under the search's criterion (``limits.escape``, see
+        :attr:`escape_criterion`): sqrt(2 U(r0)) for the paper's, the rotating-frame limit along ``v0``
+        (:func:`hopopt.escape.launch_speed_limit`) for ``"rotating"``; so every user of it (the retry rule, the
+        EA's cost, :class:`~hopopt.constraints.HopLimits`) applies the one criterion.
     launch_angle, landing_angle : float [rad]
     clearance : float [m]
         NaN when not computed (the cheaper checks already failed).
@@ -132,6 +137,11 @@ class Edge:
     def chord(self) -> float:
         """|rf - r0| [m]."""
         return float(np.linalg.norm(self.rf - self.r0))
+
+    @property
+    def escape_criterion(self) -> str:
+        """The criterion of :attr:`escape_speed`: ``limits.escape`` (``"paper"`` when speed is not limited)."""
+        return self.limits.escape or "paper"
 
     @property
     def cone_max(self) -> float:
@@ -183,12 +193,20 @@ def solve_edge(body, r0, rf, tof, guess=None, *, rtol=SEARCH_RTOL, tol=SEARCH_TO
         return Edge(np.asarray(r0, float), np.asarray(rf, float), float(tof), None, False,
                     f"{type(exc).__name__}: {exc}", wall_time=time.perf_counter() - t0, limits=limits)
     e = Edge(res.r0, res.rf, float(tof), np.asarray(res.v0, float), bool(res.success), res.message,
-             float(res.escape_speed), float(res.launch_angle), float(res.landing_angle), float("nan"),
+             _escape_speed(body, res, limits), float(res.launch_angle), float(res.landing_angle), float("nan"),
              int(res.gravity_evaluations), 0.0, limits, np.asarray(res.vf, float))
     if res._traj is not None and all(v.name == "clearance" for v in e.check()):
         e.clearance = float(arc_clearance(body, res._traj, res.r0, res.rf))
     e.wall_time = time.perf_counter() - t0
     return e
+
+
+def _escape_speed(body, res, limits: HopLimits) -> float:
+    """The launch-speed limit of a solved hop under ``limits.escape`` (the hop's own sqrt(2U) for the paper's)."""
+    if (limits.escape or "paper") == "paper":
+        return float(res.escape_speed)
+    v0 = np.asarray(res.v0, float)
+    return float(launch_speed_limit(body, res.r0, v0 if np.linalg.norm(v0) > 0 else None, limits.escape))
 
 
 def _limits_from(limits, deprecated: dict, where: str) -> HopLimits:
@@ -241,6 +259,9 @@ class HopOracle:
         Process pool for :meth:`solve_many`; results do not depend on it.
     disturbance : optional
         Forces besides gravity every search hop flies under (as :func:`hopopt.solve_hop` takes them).
+    escape : {"paper", "rotating"}
+        The launch-speed criterion of the search (:func:`hopopt.escape.launch_speed_limit`): every edge's
+        ``escape_speed`` is its limit under it, and its admissibility checks it.
 
     Attributes
     ----------
@@ -253,7 +274,7 @@ class HopOracle:
 
     def __init__(self, body, *, tof_mean=None, tof_std=None, tof_tries: int = TOF_TRIES, max_cone_deg: float = 45.0,
                  min_clearance: float = 0.0, rtol: float = SEARCH_RTOL, tol: float = SEARCH_TOL, executor=None,
-                 disturbance=None, **deprecated):
+                 disturbance=None, escape: str = "paper", **deprecated):
         for old, new in (("cone_max_deg", "max_cone_deg"), ("clearance_min", "min_clearance")):
             if old in deprecated:
                 _deprecated(f"HopOracle({old}=...)", f"HopOracle({new}=...)")
@@ -271,7 +292,8 @@ class HopOracle:
             raise ValueError(f"executor must be a concurrent.futures.Executor (with .submit), got "
                              f"{type(executor).__name__}")
         #: the search's admissibility limits (every edge is judged by them)
-        self.limits = HopLimits(max_cone_deg=max_cone_deg, min_clearance=min_clearance)
+        self.limits = HopLimits(max_cone_deg=max_cone_deg, min_clearance=min_clearance,
+                                escape=V.choice(escape, "escape", CRITERIA))
         self.options = dict(rtol=V.rtol(rtol, "rtol"), tol=V.positive(tol, "tol", "m"), limits=self.limits,
                             **({} if disturbance is None else {"disturbance": disturbance}))
         self.executor = executor

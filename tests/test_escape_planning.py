@@ -1,0 +1,129 @@
+"""The escape criterion through the planners (issue 18): ``SearchOptions(escape=...)``, ``HopOracle(escape=...)``,
+``SwarmHops(escape=...)``; one criterion decides the search's edges, the EA's cost and the final checks.
+
+On a 100 m sphere spinning at 85 % of break-up. What a sphere allows (measured while writing these tests, the
+numbers in docs/bodies.md): a launch with non-negative inertial energy never comes back to a sphere (its conic
+only recedes), so every hop that lands there is bound and the paper's criterion never admits an escaping hop; it
+errs the other way, rejecting fast westward hops that are bound. Those are flat (75 deg from the normal for the
+one below), so they matter with a cone limit above 45 deg (the oracle's and the swarm's ``max_cone_deg``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hopopt import SearchOptions, bodies, plan_path, solve_hop
+from hopopt._config import G
+from hopopt.constraints import HopLimits
+from hopopt.escape import escapes, inertial_energy, launch_speed_limit
+from hopopt.planning.evolution import hop_cost
+from hopopt.planning.rrt import HopOracle, solve_edge
+
+R, RHO = 100.0, 2000.0
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    gm = G * RHO * 4.0 / 3.0 * np.pi * R**3
+    period = 2.0 * np.pi / (0.85 * np.sqrt(gm / R**3))
+    return bodies.sphere(R, 3, density=RHO, rotation_period=period)
+
+
+@pytest.fixture(scope="module")
+def westward(sphere):
+    """A fast westward hop a quarter round the equator (1600 s): above sqrt(2U), well below the rotating limit."""
+    b = sphere.with_gravity("point_mass")
+    r0 = b.closest_point(np.array([R, 0.0, 0.0]))[0]
+    rf = b.closest_point(np.array([0.0, -R, 0.0]))[0]
+    return b, r0, rf, 1600.0
+
+
+def test_oracle_edges_carry_the_criterions_limit(westward):
+    b, r0, rf, tof = westward
+    paper = HopOracle(b, max_cone_deg=80.0).solve(r0, rf, tof)
+    rot = HopOracle(b, max_cone_deg=80.0, escape="rotating").solve(r0, rf, tof)
+    np.testing.assert_array_equal(paper.v0, rot.v0)  # the same solve, judged two ways
+    assert paper.escape_criterion == "paper" and rot.escape_criterion == "rotating"
+    assert paper.escape_speed == pytest.approx(launch_speed_limit(b, r0, criterion="paper"), rel=1e-12)
+    assert rot.escape_speed == pytest.approx(launch_speed_limit(b, r0, rot.v0, "rotating"), rel=1e-12)
+    # the paper's criterion rejects this launch for its speed; the rotating one accepts it ...
+    # (an edge that fails a cheaper check is not checked against the mesh: its clearance is "not computed")
+    assert [v.name for v in paper.check()] == ["escape", "clearance"] and np.isnan(paper.clearance)
+    assert rot.admissible and rot.clearance > 0, rot.violations
+    # ... and it is bound: negative inertial energy, and by propagation it comes back (it lands)
+    assert inertial_energy(b, r0, rot.v0) < 0
+    assert not escapes(b, r0, rot.v0)
+    # the EA's cost reads the same limit: a penalty under the paper's, none under the rotating criterion
+    cone = np.radians(80.0)
+    c_paper, ok_paper = hop_cost(paper, paper.chord, 200.0, cone)
+    c_rot, ok_rot = hop_cost(rot, rot.chord, 200.0, cone)
+    assert not ok_paper and c_paper > paper.delta_v
+    assert ok_rot and c_rot == rot.delta_v
+    # the default stays the paper's, bit for bit
+    assert solve_edge(b, r0, rf, tof).escape_speed == paper.escape_speed
+    with pytest.raises(ValueError, match="escape"):
+        HopOracle(b, escape="jacobi")
+
+
+def test_swarm_hops_take_the_criterion(westward):
+    from hopopt import swarm
+
+    b, r0, rf, tof = westward
+    res = solve_hop(b, r0, rf, tof)
+    assert res.success
+    for esc, ok in (("paper", False), ("rotating", True)):
+        limits = swarm.SwarmHops(max_cone_deg=80.0, escape=esc).limits()
+        assert limits.escape == esc
+        assert swarm._verdict(res, b, limits)[0] is ok
+    with pytest.raises(ValueError, match="escape"):
+        swarm.SwarmHops(escape="inertial")
+
+
+def test_plan_path_applies_the_rotating_criterion_everywhere(sphere):
+    """plan_path(search=SearchOptions(escape="rotating")): the search's edges, the final checks and the margins
+    use the rotating limit; every hop is bound (negative inertial energy; by propagation it comes back)."""
+    b = sphere
+    start = b.closest_point(np.array([R, 0.0, 0.0]))[0]
+    goal = b.closest_point(R * np.array([np.cos(-1.0), np.sin(-1.0), 0.2]))[0]
+    plans = {esc: plan_path(b, start, goal, max_hop=30.0, seed=2, search=SearchOptions(escape=esc))
+             for esc in ("paper", "rotating")}
+    rot, paper = plans["rotating"], plans["paper"]
+    assert rot.success, rot.message
+    edges = rot.stage_results["rrt"][0].edges
+    assert edges and all(e.escape_criterion == "rotating" for e in edges)
+    search_body = b.with_gravity("fast")
+    for e in edges:
+        assert e.escape_speed == pytest.approx(launch_speed_limit(search_body, e.r0, e.v0, "rotating"), rel=1e-9)
+    for i, h in enumerate(rot.hops):
+        lim = launch_speed_limit(b.exact, h.r0, h.v0, "rotating")
+        assert rot.margins["escape"][i] == pytest.approx(lim - h.delta_v, rel=1e-12)
+        assert h.delta_v < lim and inertial_energy(b.exact, h.r0, h.v0) < 0
+        assert not escapes(b.with_gravity("point_mass"), h.r0, h.v0)
+    # the paper's plan reports the paper's margins (the westward launches' rotating limits are lower here)
+    assert paper.success
+    for i, h in enumerate(paper.hops):
+        assert paper.margins["escape"][i] == pytest.approx(h.escape_speed - h.delta_v, rel=1e-12)
+    assert not np.allclose(paper.margins["escape"], rot.margins["escape"][: len(paper.hops)])
+
+
+def test_refiners_refuse_the_rotating_criterion(sphere):
+    b = sphere
+    start = b.closest_point(np.array([R, 0.0, 0.0]))[0]
+    goal = b.closest_point(np.array([R, -20.0, 0.0]))[0]
+    for method in ("ea+refine", "ea+scp"):
+        with pytest.raises(ValueError, match=r"SearchOptions.escape='rotating'.*method='rrt' or 'ea'"):
+            plan_path(b, start, goal, method=method, search={"escape": "rotating"})
+    with pytest.raises(ValueError, match="SearchOptions.escape"):
+        SearchOptions(escape="jacobi")
+
+
+def test_hop_limits_read_a_hops_own_criterion(westward):
+    """HopLimits uses a hop's escape_speed only when the hop says it is under the same criterion."""
+    b, r0, rf, tof = westward
+    e = HopOracle(b, max_cone_deg=80.0, escape="rotating").solve(r0, rf, tof)
+    paper = HopLimits(max_cone_deg=80.0)
+    # judged by the paper's criterion, the edge's (rotating) escape_speed is not reused: sqrt(2U) is evaluated
+    assert paper.speed_limit(e, b) == pytest.approx(launch_speed_limit(b, r0, criterion="paper"), rel=1e-12)
+    with pytest.raises(ValueError, match="needs body="):
+        paper.speed_limit(e)
