@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -10,10 +11,21 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _quick import add_quick  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from hopopt import bodies  # noqa: E402
 from hopopt.escape import launch_speed_limit  # noqa: E402
+
+
+def example_parser(doc: str, quick_help: str, out: str | None = "examples/out") -> argparse.ArgumentParser:
+    """The examples' command line: the docstring's first line as description, ``--quick`` (CI mode, ``quick_help``
+    says what it shortens) and ``--out`` (the figure folder, default ``out``; None: no ``--out``)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    add_quick(ap, quick_help)
+    if out is not None:
+        ap.add_argument("--out", type=Path, default=Path(out))
+    return ap
 
 
 def load_or_exit(name: str, **kw):

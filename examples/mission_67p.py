@@ -11,14 +11,12 @@ margins with both criteria, and an RRT plan of hops <= 100 m.
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import numpy as np
 from _mission_common import (
     draw_plan_panel,
     draw_site,
     escape_report,
+    example_parser,
     load_or_exit,
     nearby,
     plot_arc,
@@ -26,7 +24,6 @@ from _mission_common import (
     site_frame,
     surface_point,
 )
-from _quick import add_quick  # noqa: E402
 
 import hopopt
 
@@ -34,9 +31,7 @@ import hopopt
 def main(argv=None):
     import matplotlib.pyplot as plt
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/missions"))
-    add_quick(ap, "shorter plan search (CI)")
+    ap = example_parser(__doc__, "shorter plan search (CI)", out="out/missions")
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
     body = load_or_exit("comet_67p", match_mass=True)

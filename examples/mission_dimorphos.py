@@ -14,14 +14,20 @@ against the same launch settled without Didymos.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-from _mission_common import draw_plan_panel, draw_site, escape_report, nearby, plot_arc, save, site_frame
-from _quick import add_quick  # noqa: E402
+from _mission_common import (
+    draw_plan_panel,
+    draw_site,
+    escape_report,
+    example_parser,
+    nearby,
+    plot_arc,
+    save,
+    site_frame,
+)
 
 import hopopt
 from hopopt import bodies
@@ -34,9 +40,7 @@ TOF = 1800.0  # s
 def main(argv=None):
     import matplotlib.pyplot as plt
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/missions"))
-    add_quick(ap, "skip the extended-primary hop (CI)")
+    ap = example_parser(__doc__, "skip the extended-primary hop (CI)", out="out/missions")
     a = ap.parse_args(argv)
     try:
         system = bodies.didymos_system(primary="point_mass")

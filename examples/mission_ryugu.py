@@ -11,22 +11,20 @@ its touchdown point tells whether a mission needs SRP. Then a short RRT plan ove
 
 from __future__ import annotations
 
-import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 from _mission_common import (
     draw_plan_panel,
     draw_site,
     escape_report,
+    example_parser,
     load_or_exit,
     plot_arc,
     save,
     site_frame,
     surface_point,
 )
-from _quick import add_quick  # noqa: E402
 
 import hopopt
 from hopopt.dynamics import propagate
@@ -51,9 +49,7 @@ def srp_shift(body, hop, reflectivity: float):
 def main(argv=None):
     import matplotlib.pyplot as plt
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/missions"))
-    add_quick(ap, "shorter plan (CI)")
+    ap = example_parser(__doc__, "shorter plan (CI)", out="out/missions")
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
     body = load_or_exit("ryugu")

@@ -16,13 +16,11 @@ Run: ``python examples/touchdown_mascot_ryugu.py [--quick] [--out DIR]``
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import numpy as np
-from _mission_common import load_or_exit  # noqa: E402
-from _quick import add_quick  # noqa: E402
+from _mission_common import example_parser, load_or_exit  # noqa: E402
 
 from hopopt.touchdown import ContactModel, monte_carlo, settle
 
@@ -91,8 +89,5 @@ def main(fast: bool, out: Path) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_quick(ap, "fewer Monte Carlo samples")
-    ap.add_argument("--out", type=Path, default=Path("examples/out"))
-    a = ap.parse_args()
+    a = example_parser(__doc__, "fewer Monte Carlo samples").parse_args()
     main(a.quick, a.out)

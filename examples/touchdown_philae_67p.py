@@ -17,13 +17,11 @@ Run: ``python examples/touchdown_philae_67p.py [--out DIR]``
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import numpy as np
-from _mission_common import load_or_exit  # noqa: E402
-from _quick import add_quick  # noqa: E402
+from _mission_common import example_parser, load_or_exit  # noqa: E402
 from scipy.optimize import brentq
 
 from hopopt.touchdown import ContactModel, impulse, settle
@@ -94,7 +92,4 @@ def main(out: Path) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_quick(ap, "the same run (accepted for symmetry with the other examples)")
-    ap.add_argument("--out", type=Path, default=Path("examples/out"))
-    main(ap.parse_args().out)
+    main(example_parser(__doc__, "the same run (accepted for symmetry with the other examples)").parse_args().out)

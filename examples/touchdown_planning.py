@@ -13,12 +13,10 @@ Run: ``python examples/touchdown_planning.py [--quick] [--weight W] [--mc N]``
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
-from _mission_common import load_or_exit  # noqa: E402
-from _quick import add_quick  # noqa: E402
+from _mission_common import example_parser, load_or_exit  # noqa: E402
 
 from hopopt import EAOptions, SearchOptions, plan_path
 from hopopt.touchdown import ContactModel, LandingPenalty
@@ -64,8 +62,7 @@ def main(fast: bool, weight: float, n_mc: int) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_quick(ap, "1k model, smaller EA")
+    ap = example_parser(__doc__, "1k model, smaller EA", out=None)
     ap.add_argument("--weight", type=float, default=3e-3, help="penalty weight [m/s per m of travel]")
     ap.add_argument("--mc", type=int, default=0, help="Monte Carlo samples per hop for the rest-point spread")
     a = ap.parse_args()

@@ -14,12 +14,10 @@ Run: ``python examples/touchdown_planning_tradeoff.py [--quick] [--out DIR]``
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
-from _mission_common import load_or_exit  # noqa: E402
-from _quick import add_quick  # noqa: E402
+from _mission_common import example_parser, load_or_exit  # noqa: E402
 
 from hopopt import solve_hop
 from hopopt.touchdown import ContactModel, landing_penalty, plan_rest_points
@@ -71,8 +69,5 @@ def main(fast: bool, out: Path) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_quick(ap, "three times of flight, fewer samples")
-    ap.add_argument("--out", type=Path, default=Path("examples/out"))
-    a = ap.parse_args()
+    a = example_parser(__doc__, "three times of flight, fewer samples").parse_args()
     main(a.quick, a.out)
