@@ -89,6 +89,27 @@ def plot_arc(ax, to_local, states, *args, **kw):
     ax.plot(*to_local(np.asarray(states)[:, :3]).T, *args, **kw)
 
 
+def short_plan(body, start, goal, max_hop: float, seed: int, iterations: int):
+    """An RRT plan ``start`` -> ``goal`` (hops <= ``max_hop`` [m]), its message and table printed."""
+    import hopopt
+
+    print(f"plan over {np.linalg.norm(goal - start):.0f} m, hops <= {max_hop:g} m")
+    plan = hopopt.plan_path(body, start, goal, max_hop=max_hop, method="rrt", seed=seed,
+                            search={"iterations": iterations})
+    print(plan.message)
+    if plan.hops:
+        print(plan.table())
+    return plan
+
+
+def hop_panel(fig, body, hop):
+    """The figure's left panel: 3-D axes at ``hop``'s site with the site drawn; (axes, to_local)."""
+    ax = fig.add_subplot(121, projection="3d")
+    loc = site_frame(hop.states[:, :3])
+    draw_site(ax, body, hop.states[:, :3], loc)
+    return ax, loc
+
+
 def draw_plan_panel(ax, body, hops, points, title: str, colors=None) -> None:
     """A plan's panel: the site around its hops (around ``points`` without hops), each hop's arc, the plan's
     ``points`` (n, 3) [m] as markers (``colors`` one per point, default black) and ``title``."""
@@ -99,6 +120,13 @@ def draw_plan_panel(ax, body, hops, points, title: str, colors=None) -> None:
         plot_arc(ax, loc, h.states, lw=1.5)
     ax.scatter(*loc(np.stack(points)).T, c="k" if colors is None else colors, s=12 if colors is None else 25)
     ax.set_title(title)
+
+
+def finish_plan_figure(fig, body, plan, start, goal, path: Path) -> None:
+    """The right panel (an RRT ``plan`` from ``start``, green, to ``goal``, red) and the figure saved to ``path``."""
+    draw_plan_panel(fig.add_subplot(122, projection="3d"), body, plan.hops, [start, goal],
+                    f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s", colors=["g", "r"])
+    save(fig, path)
 
 
 def save(fig, path: Path) -> None:

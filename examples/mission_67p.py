@@ -13,15 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 from _mission_common import (
-    draw_plan_panel,
-    draw_site,
     escape_report,
     example_parser,
+    finish_plan_figure,
+    hop_panel,
     load_or_exit,
     nearby,
     plot_arc,
-    save,
-    site_frame,
+    short_plan,
     surface_point,
 )
 
@@ -42,21 +41,12 @@ def main(argv=None):
     print(f"hop {np.linalg.norm(rf - r0):.1f} m in 1 h: {hop.message}; {escape_report(body, hop)}")
     start = nearby(body, r0, -100.0, 0.0)
     goal = nearby(body, start, 180.0, -40.0)
-    print(f"plan over {np.linalg.norm(goal - start):.0f} m, hops <= 100 m")
-    plan = hopopt.plan_path(body, start, goal, max_hop=100.0, method="rrt", seed=a.seed,
-                            search={"iterations": 200 if a.quick else 400})
-    print(plan.message)
-    if plan.hops:
-        print(plan.table())
+    plan = short_plan(body, start, goal, 100.0, a.seed, 200 if a.quick else 400)
     fig = plt.figure(figsize=(12, 5.5))
-    ax = fig.add_subplot(121, projection="3d")
-    loc = site_frame(hop.states[:, :3])
-    draw_site(ax, body, hop.states[:, :3], loc)
+    ax, loc = hop_panel(fig, body, hop)
     plot_arc(ax, loc, hop.states, "C0", lw=2)
     ax.set_title(f"67P: a {np.linalg.norm(rf - r0):.0f} m hop in 1 h, |v0| {np.linalg.norm(hop.v0) * 100:.1f} cm/s")
-    draw_plan_panel(fig.add_subplot(122, projection="3d"), body, plan.hops, [start, goal],
-                    f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s", colors=["g", "r"])
-    save(fig, a.out / "mission_67p.png")
+    finish_plan_figure(fig, body, plan, start, goal, a.out / "mission_67p.png")
     return 0 if hop.success and plan.success else 1
 
 

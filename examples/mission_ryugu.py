@@ -15,14 +15,13 @@ import time
 
 import numpy as np
 from _mission_common import (
-    draw_plan_panel,
-    draw_site,
     escape_report,
     example_parser,
+    finish_plan_figure,
+    hop_panel,
     load_or_exit,
     plot_arc,
-    save,
-    site_frame,
+    short_plan,
     surface_point,
 )
 
@@ -69,24 +68,15 @@ def main(argv=None):
               f"{np.linalg.norm(shift) * 100:.1f} cm {np.round(shift * 100, 1).tolist()} cm; {touch} ({dt:.1f} s)")
         arcs.append((refl, tr))
     start, goal = surface_point(body, [1.0, -0.15, 0.2]), surface_point(body, [1.0, 0.12, 0.1])
-    print(f"plan over {np.linalg.norm(goal - start):.0f} m, hops <= 60 m")
-    plan = hopopt.plan_path(body, start, goal, max_hop=60.0, method="rrt", seed=a.seed,
-                            search={"iterations": 100 if a.quick else 300})
-    print(plan.message)
-    if plan.hops:
-        print(plan.table())
+    plan = short_plan(body, start, goal, 60.0, a.seed, 100 if a.quick else 300)
     fig = plt.figure(figsize=(12, 5.5))
-    ax = fig.add_subplot(121, projection="3d")
-    loc = site_frame(hop.states[:, :3])
-    draw_site(ax, body, hop.states[:, :3], loc)
+    ax, loc = hop_panel(fig, body, hop)
     plot_arc(ax, loc, hop.states, "C0", lw=2, label="1 h hop")
     for refl, tr in arcs:
         plot_arc(ax, loc, tr.states, "--", lw=1, label=f"with SRP, reflectivity {refl:g}")
     ax.set_title(f"Ryugu: a {np.linalg.norm(rf - r0):.0f} m hop in 1 h")
     ax.legend(fontsize=7, loc="upper left")
-    draw_plan_panel(fig.add_subplot(122, projection="3d"), body, plan.hops, [start, goal],
-                    f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s", colors=["g", "r"])
-    save(fig, a.out / "mission_ryugu.png")
+    finish_plan_figure(fig, body, plan, start, goal, a.out / "mission_ryugu.png")
     return 0 if hop.success and plan.success else 1
 
 
