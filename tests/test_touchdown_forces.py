@@ -138,6 +138,28 @@ def test_turning_force_follows_the_clock_through_bounces(spinning_sphere):
         assert np.linalg.norm(wrong.y[:3, -1] - tr.states[-1, :3]) > 1e-2
 
 
+def test_monte_carlo_flies_every_sample_under_the_forces(spinning_sphere):
+    """The nominal and each sample of monte_carlo(disturbance=...) are settle(disturbance=...) of their launch, in
+    this process and in a process pool alike."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    b = spinning_sphere
+    f = _turning(b)
+    r0 = b.closest_point(np.array([60.0, 60.0, 50.0]))[0]
+    v0 = 0.03 * r0 / np.linalg.norm(r0)
+    c = ContactModel(e_n=0.5, mu=0.5)
+    mc = dict(contact=c, speed_sigma=0.05, angle_sigma=0.05, n_samples=3, seed=5, disturbance=f)
+    res = monte_carlo(b, r0, v0, **mc)
+    _same(res.nominal, settle(b, r0, v0, contact=c, disturbance=f))
+    one = settle(b, r0, res.launch_velocities[1], contact=c, disturbance=f)
+    np.testing.assert_array_equal(res.rest_points[1], one.rest_point)
+    without = monte_carlo(b, r0, v0, **{**mc, "disturbance": None})
+    assert np.linalg.norm(without.rest_points - res.rest_points, axis=1).min() > 0.1
+    with ProcessPoolExecutor(2) as ex:
+        pooled = monte_carlo(b, r0, v0, executor=ex, **mc)
+    np.testing.assert_array_equal(pooled.rest_points, res.rest_points)
+
+
 def test_callable_force_is_shifted_too(spinning_sphere):
     """A force without a compiled kind (a callable, SciPy path) is read on the same clock."""
     b = spinning_sphere
@@ -192,6 +214,11 @@ def test_dimorphos_settle_under_didymos(didymos):
     # measurably different without Didymos: the first contact misses the target, the rover rests elsewhere
     assert np.linalg.norm(alone.first_contact.point - hop.rf) > 0.2
     assert np.linalg.norm(alone.rest_point - with_d.rest_point) > 1.0
+    # plan_rest_points settles a plan's hops under the same forces
+    from hopopt.touchdown import plan_rest_points
+
+    (pred,) = plan_rest_points([hop], b, c, disturbance=s.forces)
+    np.testing.assert_array_equal(pred.rest_point, with_d.rest_point)
     # the first-contact ellipse flies the nominal arc under the same forces
     lc = first_contact_covariance(b, r0, hop.v0, speed_sigma=0.01, disturbance=s.forces)
     assert lc.success and np.linalg.norm(lc.impact_point - fc.point) < 1e-6

@@ -608,7 +608,8 @@ def settle_hop(hop, contact: ContactModel | None = None, *, body=None, **options
     """:func:`settle` from a hop's launch state (``hop.r0``, ``hop.v0``) on ``body`` (default the hop's own).
 
     The first contact is found by propagation, not assumed at ``hop.rf``: a hop solved on the fast field
-    lands on the exact one off ``rf`` by the field's error.
+    lands on the exact one off ``rf`` by the field's error. A hop solved under forces (``solve_hop(...,
+    disturbance=...)``) settles under them with ``disturbance=`` (the launch at t = 0, as the hop was solved).
     """
     b = body if body is not None else getattr(hop, "_body", None)
     if b is None:
