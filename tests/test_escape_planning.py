@@ -5,7 +5,9 @@ On a 100 m sphere spinning at 85 % of break-up. What a sphere allows (measured w
 numbers in docs/bodies.md): a launch with non-negative inertial energy never comes back to a sphere (its conic
 only recedes), so every hop that lands there is bound and the paper's criterion never admits an escaping hop; it
 errs the other way, rejecting fast westward hops that are bound. Those are flat (75 deg from the normal for the
-one below), so they matter with a cone limit above 45 deg (the oracle's and the swarm's ``max_cone_deg``).
+one below), so they matter with a cone limit above 45 deg (the oracle's and the swarm's ``max_cone_deg``). On
+Didymos (2.26 h) they occur within the 45 deg cones: 6 of 1233 cone-admissible random search hops (chords
+20-150 m) were rejected by the paper's criterion and are bound; one of them makes plan_path's result differ below.
 """
 
 from __future__ import annotations
@@ -127,3 +129,36 @@ def test_hop_limits_read_a_hops_own_criterion(westward):
     assert paper.speed_limit(e, b) == pytest.approx(launch_speed_limit(b, r0, criterion="paper"), rel=1e-12)
     with pytest.raises(ValueError, match="needs body="):
         paper.speed_limit(e)
+
+
+@pytest.fixture(scope="module")
+def didymos():
+    try:
+        return bodies.load("didymos", match_mass=True)
+    except FileNotFoundError as exc:
+        pytest.skip(f"Didymos shape model absent (set HOPOPT_DATA): {exc}")
+
+
+@pytest.mark.slow
+def test_plan_on_didymos_differs_the_paper_rejects_a_bound_hop(didymos):
+    """A 133 m hop near Didymos's equator at a fixed 7535 s flight: the paper's criterion rejects its launch
+    (0.463 m/s > sqrt(2U) = 0.432 m/s) and plan_path finds no path; under the rotating criterion the same plan is
+    one hop, verified on the exact field, bound (negative inertial energy; by propagation it comes back)."""
+    b = didymos
+    centres = b.mesh.triangles_center
+    start, goal = (centres[np.argmin(np.linalg.norm(centres - p, axis=1))]
+                   for p in (np.array([119.0, -386.0, 30.0]), np.array([236.0, -343.0, -17.0])))
+    plans = {esc: plan_path(b, start, goal, max_hop=140.0, seed=0,
+                            search=SearchOptions(escape=esc, tof_mean=7535.0, tof_std=0.0, iterations=60))
+             for esc in ("paper", "rotating")}
+    paper, rot = plans["paper"], plans["rotating"]
+    assert not paper.success and "inadmissible" in paper.message
+    # the direct hop, as the paper's search judged it: rejected for its speed alone (cones within 45 deg)
+    direct = HopOracle(b.with_gravity("fast")).solve(start, goal, 7535.0)
+    assert direct.success and [v.name for v in direct.check() if v.name != "clearance"] == ["escape"]
+    assert rot.success and rot.n_hops == 1, rot.message
+    (h,) = rot.hops
+    lim = launch_speed_limit(b.exact, h.r0, h.v0, "rotating")
+    assert h.escape_speed < h.delta_v < lim  # above sqrt(2U), below the rotating limit
+    assert inertial_energy(b.exact, h.r0, h.v0) < 0
+    assert not escapes(b.with_gravity("fast"), h.r0, h.v0)
