@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -10,10 +11,21 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _quick import add_quick  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from hopopt import bodies  # noqa: E402
 from hopopt.escape import launch_speed_limit  # noqa: E402
+
+
+def example_parser(doc: str, quick_help: str, out: str | None = "examples/out") -> argparse.ArgumentParser:
+    """The examples' command line: the docstring's first line as description, ``--quick`` (CI mode, ``quick_help``
+    says what it shortens) and ``--out`` (the figure folder, default ``out``; None: no ``--out``)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    add_quick(ap, quick_help)
+    if out is not None:
+        ap.add_argument("--out", type=Path, default=Path(out))
+    return ap
 
 
 def load_or_exit(name: str, **kw):
@@ -75,6 +87,46 @@ def draw_site(ax, body, points, to_local, pad=0.5, max_faces=12000):
 
 def plot_arc(ax, to_local, states, *args, **kw):
     ax.plot(*to_local(np.asarray(states)[:, :3]).T, *args, **kw)
+
+
+def short_plan(body, start, goal, max_hop: float, seed: int, iterations: int):
+    """An RRT plan ``start`` -> ``goal`` (hops <= ``max_hop`` [m]), its message and table printed."""
+    import hopopt
+
+    print(f"plan over {np.linalg.norm(goal - start):.0f} m, hops <= {max_hop:g} m")
+    plan = hopopt.plan_path(body, start, goal, max_hop=max_hop, method="rrt", seed=seed,
+                            search={"iterations": iterations})
+    print(plan.message)
+    if plan.hops:
+        print(plan.table())
+    return plan
+
+
+def hop_panel(fig, body, hop):
+    """The figure's left panel: 3-D axes at ``hop``'s site with the site drawn; (axes, to_local)."""
+    ax = fig.add_subplot(121, projection="3d")
+    loc = site_frame(hop.states[:, :3])
+    draw_site(ax, body, hop.states[:, :3], loc)
+    return ax, loc
+
+
+def draw_plan_panel(ax, body, hops, points, title: str, colors=None) -> None:
+    """A plan's panel: the site around its hops (around ``points`` without hops), each hop's arc, the plan's
+    ``points`` (n, 3) [m] as markers (``colors`` one per point, default black) and ``title``."""
+    pts = np.vstack([h.states[:, :3] for h in hops] or [np.stack(points)])
+    loc = site_frame(pts)
+    draw_site(ax, body, pts, loc)
+    for h in hops:
+        plot_arc(ax, loc, h.states, lw=1.5)
+    ax.scatter(*loc(np.stack(points)).T, c="k" if colors is None else colors, s=12 if colors is None else 25)
+    ax.set_title(title)
+
+
+def finish_plan_figure(fig, body, plan, start, goal, path: Path) -> None:
+    """The right panel (an RRT ``plan`` from ``start``, green, to ``goal``, red) and the figure saved to ``path``."""
+    draw_plan_panel(fig.add_subplot(122, projection="3d"), body, plan.hops, [start, goal],
+                    f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s", colors=["g", "r"])
+    save(fig, path)
 
 
 def save(fig, path: Path) -> None:

@@ -11,13 +11,19 @@ its touchdown point tells whether a mission needs SRP. Then a short RRT plan ove
 
 from __future__ import annotations
 
-import argparse
 import time
-from pathlib import Path
 
 import numpy as np
-from _mission_common import draw_site, escape_report, load_or_exit, plot_arc, save, site_frame, surface_point
-from _quick import add_quick  # noqa: E402
+from _mission_common import (
+    escape_report,
+    example_parser,
+    finish_plan_figure,
+    hop_panel,
+    load_or_exit,
+    plot_arc,
+    short_plan,
+    surface_point,
+)
 
 import hopopt
 from hopopt.dynamics import propagate
@@ -42,9 +48,7 @@ def srp_shift(body, hop, reflectivity: float):
 def main(argv=None):
     import matplotlib.pyplot as plt
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/missions"))
-    add_quick(ap, "shorter plan (CI)")
+    ap = example_parser(__doc__, "shorter plan (CI)", out="out/missions")
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
     body = load_or_exit("ryugu")
@@ -64,30 +68,15 @@ def main(argv=None):
               f"{np.linalg.norm(shift) * 100:.1f} cm {np.round(shift * 100, 1).tolist()} cm; {touch} ({dt:.1f} s)")
         arcs.append((refl, tr))
     start, goal = surface_point(body, [1.0, -0.15, 0.2]), surface_point(body, [1.0, 0.12, 0.1])
-    print(f"plan over {np.linalg.norm(goal - start):.0f} m, hops <= 60 m")
-    plan = hopopt.plan_path(body, start, goal, max_hop=60.0, method="rrt", seed=a.seed,
-                            search={"iterations": 100 if a.quick else 300})
-    print(plan.message)
-    if plan.hops:
-        print(plan.table())
+    plan = short_plan(body, start, goal, 60.0, a.seed, 100 if a.quick else 300)
     fig = plt.figure(figsize=(12, 5.5))
-    ax = fig.add_subplot(121, projection="3d")
-    loc = site_frame(hop.states[:, :3])
-    draw_site(ax, body, hop.states[:, :3], loc)
+    ax, loc = hop_panel(fig, body, hop)
     plot_arc(ax, loc, hop.states, "C0", lw=2, label="1 h hop")
     for refl, tr in arcs:
         plot_arc(ax, loc, tr.states, "--", lw=1, label=f"with SRP, reflectivity {refl:g}")
     ax.set_title(f"Ryugu: a {np.linalg.norm(rf - r0):.0f} m hop in 1 h")
     ax.legend(fontsize=7, loc="upper left")
-    ax2 = fig.add_subplot(122, projection="3d")
-    pts = np.vstack([h.states[:, :3] for h in plan.hops] or [np.c_[start, goal].T])
-    loc2 = site_frame(pts)
-    draw_site(ax2, body, pts, loc2)
-    for h in plan.hops:
-        plot_arc(ax2, loc2, h.states, lw=1.5)
-    ax2.scatter(*loc2(np.stack([start, goal])).T, c=["g", "r"], s=25)
-    ax2.set_title(f"RRT plan: {plan.n_hops} hops, sum |v0| {plan.total_dv * 100:.1f} cm/s")
-    save(fig, a.out / "mission_ryugu.png")
+    finish_plan_figure(fig, body, plan, start, goal, a.out / "mission_ryugu.png")
     return 0 if hop.success and plan.success else 1
 
 

@@ -11,6 +11,7 @@ from hopopt import EAOptions, SearchOptions, bodies, plan_path, solve_hop
 from hopopt.touchdown import (
     ContactModel,
     LandingPenalty,
+    SlideOptions,
     first_contact_covariance,
     impulse,
     landing_travel,
@@ -119,7 +120,7 @@ def test_friction_slides_downhill_and_stops_where_tan_slope_below_mu(cube200):
     mu = 0.3
     start = np.array([85.0, 0.0, 100.0])
     assert np.tan(_slope(cube200, start)) > mu
-    res = settle(cube200, start, np.zeros(3), contact=ContactModel(e_n=0.5, mu=mu), slide_step=0.1)
+    res = settle(cube200, start, np.zeros(3), contact=ContactModel(e_n=0.5, mu=mu), slide=SlideOptions(step=0.1))
     assert res.success, res.message
     assert res.slide_distance > 10
     assert np.tan(_slope(cube200, res.rest_point)) < mu
