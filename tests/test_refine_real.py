@@ -203,7 +203,9 @@ def _campaign():
 
 @pytest.mark.slow
 @pytest.mark.long
-@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 0)])
+@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 0),
+                                     # failed before the stalled-facet-pass rescue (seed returned)
+                                     ("itokawa_like", 3), ("itokawa_like", 11), ("itokawa", 1)])
 def test_campaign_pairs_refined(name, k):
     """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
     holds on the exact one and is cheaper than its EA seed."""
@@ -235,3 +237,28 @@ def test_fig6_example_ea_refine_finishes(tmp_path, itokawa_4k):
     assert res.returncode == 0, f"{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
     assert list(tmp_path.rglob("*.png"))
     assert "EA path" not in res.stdout, res.stdout  # not the fallback to the EA's path
+
+
+def test_shorten_chords_keeps_nodes_in_their_facets(bilobe):
+    """A chord 1 mm over max_hop is brought under the bound by an in-facet move of a free end; fixed ends stay."""
+    from hopopt.planning.shooting import _shorten_chords
+
+    b = bilobe
+    f0 = 10
+    tri = np.asarray(b.mesh.triangles[f0])
+    p0 = tri.mean(axis=0)
+    far = p0 + 30.0 * (tri[0] - p0) / np.linalg.norm(tri[0] - p0) + np.array([0.0, 0.0, 5.0])
+    P = np.array([far, p0])
+    c = float(np.linalg.norm(P[1] - P[0]))
+    max_hop = c - 1e-3
+    facet = np.array([0, f0])
+    fixed = np.array([True, False])
+    n = _shorten_chords(b, P, facet, fixed, max_hop)
+    assert n == 1
+    assert np.array_equal(P[0], far)
+    assert np.linalg.norm(P[1] - P[0]) <= max_hop * (1 - 4e-6)
+    q, d, f = b.surface.closest(P[1:])
+    assert d[0] < 1e-9 and int(f[0]) == f0
+    # nothing to do when every chord meets the bound; a fixed-only hop is left alone
+    assert _shorten_chords(b, P, facet, fixed, 2 * c) == 0
+    assert _shorten_chords(b, P.copy(), facet, np.array([True, True]), max_hop) == 0

@@ -23,6 +23,11 @@ Transcription (per hop i, nodes r_j, j = 0 .. H):
   fixed there, cone normals recomputed at them) re-optimise v_i and tau_i, so the returned path starts
   and lands on mesh points and every constraint holds at the returned nodes (none is checked before
   the projection);
+* rescue (``rescue=True``): a facet pass that stalls (iteration limit, infeasible) ends with its nodes
+  fixed where it stopped (projected, chords over the bound shortened inside their facets) and a fixed
+  pass with a proximal term rho |x - x_k|^2 about its last iterate (the Gauss-Newton Hessian has almost
+  no curvature along the times of flight, so without it Ipopt wanders along them); if that fails too,
+  the times of flight are fixed at the facet iterate's and only the launches are solved;
 * constraints: arrival r_i(tau_i) = r_{i+1}; launch cone v.n_i >= cos(theta) sqrt(|v|^2 + eps^2),
   same for -v_f at n_{i+1} (smooth second-order-cone form, normals fixed per pass); escape
   |v|^2 <= 2 U(p_i) (U at the pass's node); chord |r_{i+1} - r_i| <= max_hop - 2 chart_tol in the
@@ -53,6 +58,8 @@ FINAL_ITER_FACTOR = 3
 #: chart points farther than this many chart_tol off the mesh are backtracked along the chart (halving the move)
 BACKTRACK_FACTOR = 4.0
 BACKTRACK_STEPS = (0.5, 0.25, 0.125, 0.0625)
+#: weight of the proximal term of the rescue pass (fixed nodes after a stalled facet pass), scaled variables
+PROX_WEIGHT = 0.1
 #: largest scaled constraint violation of such a chart pass's last iterate (1e-3 ~ a few cm of arrival)
 USABLE_VIOLATION = 1e-3
 #: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
@@ -418,7 +425,24 @@ class ShootingNLP:
         self.nodes_fn = ca.Function("nodes", [x, p], [ca.horzcat(*nodes)])
         self.Y_fn = ca.Function("arcs", [x, p], [Y])
         self.nx, self.np_ = nx, n_p
+        self._prob, self._opts, self._solver_prox = prob, opts, None
         self.chord_margin = float(chord_margin)
+
+    def solver_prox(self):
+        """The final solver with a proximal term rho |x - x_ref|^2 (scaled variables); parameters (p, x_ref, rho).
+
+        Built on first use (rescue passes only), so the other solvers' problems are unchanged.
+        """
+        if self._solver_prox is None:
+            ca = self.ca
+            x, p = self._prob["x"], self._prob["p"]
+            xr = ca.MX.sym("x_ref", self.nx)
+            rho = ca.MX.sym("rho")
+            prob = dict(self._prob, p=ca.vertcat(p, xr, rho), f=self._prob["f"] + rho * ca.sumsqr(x - xr))
+            opts = dict(self._opts, max_iter=int(FINAL_ITER_FACTOR * self._opts["max_iter"]))
+            self._solver_prox = ca.nlpsol("refine_shooting_prox", "ipopt", prob,
+                                          {"ipopt": opts, "print_time": False, "error_on_fail": False})
+        return self._solver_prox
 
     def pack_p(self, charts, steps, normals, U2, planes, max_hop, tri=None):
         K = max(self.K, 1)
@@ -479,9 +503,52 @@ def facet_chart(body, p, facet):
     return ch, out, float(np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1).max())
 
 
+def _shorten_chords(body, P, facet, fixed, max_hop, rel=4e-6):
+    """Move free nodes inside their facets so that every chord is <= max_hop (1 - rel); returns the moves made.
+
+    For a chord over the bound, one free end steps towards the other end along its facet's plane by the excess
+    (plus the margin); a step that would leave the facet is not taken (the chord check then reports it).
+    """
+    if max_hop is None:
+        return 0
+    bound = float(max_hop) * (1 - rel)
+    tri_all = np.asarray(body.mesh.triangles)
+    nf_all = np.asarray(body.mesh.face_normals)
+    n_moves = 0
+    for _ in range(4):
+        long_ = np.nonzero(np.linalg.norm(np.diff(P, axis=0), axis=1) > bound)[0]
+        if not len(long_):
+            break
+        for i in long_:
+            c = float(np.linalg.norm(P[i + 1] - P[i]))
+            if c <= bound:
+                continue
+            for j, o in ((i + 1, i), (i, i + 1)):
+                if fixed[j]:
+                    continue
+                n = nf_all[int(facet[j])]
+                d = P[o] - P[j]
+                u = d - (d @ n) * n
+                cos_ = float(np.linalg.norm(u)) / max(c, 1e-300)
+                if cos_ < 0.2:
+                    continue
+                u /= np.linalg.norm(u)
+                q = P[j] + ((c - bound) / cos_ + 1e-6 * float(max_hop)) * u
+                a, b, cc = tri_all[int(facet[j])]
+                # barycentric coordinates of q in its facet (q is in the facet's plane)
+                m = np.column_stack([b - a, cc - a])
+                w = np.linalg.lstsq(m, q - a, rcond=None)[0]
+                if w.min() >= -1e-9 and w.sum() <= 1 + 1e-9:
+                    P[j] = q
+                    n_moves += 1
+                    break
+    return n_moves
+
+
 def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, objective, eps, tlo, thi,
                  m, hessian, rtol, final_rtol, method, ipopt_options, max_iter, max_outer, surface_tol,
-                 node_step, move_tol, pass_rtol, progress, chart_tol=None, final_retries=2, backtrack=False):
+                 node_step, move_tol, pass_rtol, progress, chart_tol=None, final_retries=2, backtrack=False,
+                 rescue=True):
     """Chart passes, then the final pass with every free node inside its facet. Returns a dict.
 
     ``backtrack``: a node whose chart point lands more than ``BACKTRACK_FACTOR`` chart_tol off the mesh moves
@@ -534,6 +601,8 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
     tof_box = 2.0
     converged, final_g, final_ok, retries = False, None, False, 0
     fixed_stage = False  # the last solve: every node fixed, normals of the returned nodes
+    rescue_stage = 0  # 1: fixed nodes after a stalled facet pass; 2: fixed nodes and times of flight
+    tau_fix = V_fix = None
     outer = 0
     while True:
         final = outer >= max_outer or converged
@@ -574,6 +643,8 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
             ab_b = np.where(fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
         lo_t = np.maximum(tlo, tau / tof_box) / nlp.ts
         hi_t = np.minimum(thi, tau * tof_box) / nlp.ts
+        if final and rescue_stage == 2:
+            lo_t = hi_t = tau / nlp.ts
         lbx = np.concatenate([-vbox, lo_t, -ab_b.reshape(-1)])
         ubx = np.concatenate([vbox, hi_t, ab_b.reshape(-1)])
         x0 = nlp.pack_x(V0, tau, np.zeros((H + 1, 2)))
@@ -582,16 +653,22 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
         ts = time.perf_counter()
         err = None
         try:
-            solver = nlp.solver_final if final else nlp.solver
-            sol = solver(x0=x0, p=pv, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+            if final and rescue_stage == 1:
+                solver = nlp.solver_prox()
+                pv_s = np.concatenate([pv, x0, [PROX_WEIGHT]])
+            else:
+                solver = nlp.solver_final if final else nlp.solver
+                pv_s = pv
+            sol = solver(x0=x0, p=pv_s, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
         except (RuntimeError, ValueError) as exc:  # a propagation failed inside the callback
             sol, err = None, str(exc)
-        st = (nlp.solver_final if final else nlp.solver).stats()
+        st = solver.stats()
         wall = time.perf_counter() - ts
         status = str(st.get("return_status", "unknown")) if err is None else f"exception: {err}"
         it = int(st.get("iter_count", 0))
         total_iter += it
-        rec = {"pass": outer, "final": final, "stage": ("fixed" if fixed_stage else "facet") if final else "chart",
+        stage = ("fixed_tof" if rescue_stage == 2 else "fixed" if fixed_stage else "facet") if final else "chart"
+        rec = {"pass": outer, "final": final, "stage": stage,
                "status": status, "iterations": it, "wall_time": wall,
                "callback_time": nlp.arcs.time - at0, "arc_evaluations": nlp.arcs.n_eval - n_ev0,
                "propagations": nlp.arcs.n_propagations - n_pr0,
@@ -646,7 +723,30 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
                     Nn[free] = N_new
                     planes = _interior_planes(body, Ys, nlp)
                     fixed_stage = True
+                    tau_fix, V_fix = tau.copy(), V0.copy()
                     continue
+            if not ok and rescue and not fixed_stage and len(free) and sol is not None:
+                # the facet pass stalled (iteration limit, infeasible): fix the nodes where it ended (on the mesh,
+                # chords shortened in-facet to the bound) and re-solve the launches alone - H independent two-point
+                # problems, which converge where the coupled in-facet problem does not
+                P[free] = q
+                n_short = _shorten_chords(body, P, facet, fixed, max_hop)
+                if not path.user_normals:
+                    Nn[free] = local_normals(body.surface, P[free], body.normal_radius)
+                planes = _interior_planes(body, Ys, nlp)
+                fixed_stage, rescue_stage = True, 1
+                tau_fix, V_fix = tau.copy(), V0.copy()
+                rec.update(rescue="fixed", shortened=n_short)
+                continue
+            if not ok and rescue and fixed_stage and rescue_stage < 2 and len(free):
+                # the fixed-node pass did not converge either (the tof direction is nearly flat, the Gauss-Newton
+                # Hessian has no curvature along it): keep the times of flight of the last facet iterate and solve
+                # the launches alone (a square arrival system with the cones, escape and clearance as bounds)
+                if tau_fix is not None:
+                    tau, V0 = tau_fix, V_fix
+                rescue_stage = 2
+                rec["rescue"] = "fixed_tof"
+                continue
             if not ok and retries < final_retries and max_hop is not None and not fixed_stage:
                 # the projection lengthened a chord that sat on its bound: more margin, one more chart pass
                 chords = np.linalg.norm(np.diff(P, axis=0), axis=1)
