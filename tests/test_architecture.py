@@ -30,8 +30,6 @@ KNOWN = {
     "planning/evolution.py:Evolver.__init__": "15 parameters (refine)",
     "planning/refine.py:refine_ipopt": "224 lines, 35 parameters (refine)",
     "planning/scp.py:refine_scp": "219 lines, 26 parameters (refine)",
-    "planning/shooting.py:ShootingNLP.__init__": "112 lines, 18 parameters (refine)",
-    "planning/shooting.py:solve_passes": "205 lines, 25 parameters (refine)",
 }
 
 

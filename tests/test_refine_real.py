@@ -262,3 +262,20 @@ def test_shorten_chords_keeps_nodes_in_their_facets(bilobe):
     # nothing to do when every chord meets the bound; a fixed-only hop is left alone
     assert _shorten_chords(b, P, facet, fixed, 2 * c) == 0
     assert _shorten_chords(b, P.copy(), facet, np.array([True, True]), max_hop) == 0
+
+
+def test_pass_options_take_the_old_keywords():
+    """solve_passes / ShootingNLP accept an options object or the old keywords (one field each); a wrong name
+    is an error that names it."""
+    from hopopt.planning.shooting import NLPOptions, PassOptions, _options
+
+    o = _options(PassOptions, None, {"max_hop": 50.0, "backtrack": True, "max_iter": 7}, "solve_passes")
+    assert (o.max_hop, o.backtrack, o.max_iter, o.rescue) == (50.0, True, 7, True)
+    assert o.nlp() == NLPOptions(max_hop=50.0, max_iter=7)
+    base = PassOptions(max_outer=5)
+    assert _options(PassOptions, base, {}, "solve_passes") is base
+    assert _options(PassOptions, base, {"move_tol": 1.0}, "solve_passes") == PassOptions(max_outer=5, move_tol=1.0)
+    with pytest.raises(TypeError, match="max_hopp"):
+        _options(PassOptions, None, {"max_hopp": 1.0}, "solve_passes")
+    with pytest.raises(TypeError, match="PassOptions"):
+        _options(PassOptions, NLPOptions(), {}, "solve_passes")

@@ -43,11 +43,12 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..dynamics import Integrator, propagate
+from ..dynamics import Integrator, eom, propagate
 from ..geometry import local_normals
 
 log = logging.getLogger(__name__)
@@ -113,8 +114,7 @@ class HopArcs:
 
     def _accel(self, r, v):
         g = self.body.gravity.evaluate(r[None], False).acceleration[0]
-        w = self.w
-        return np.array([g[0] + 2 * w * v[1] + w * w * r[0], g[1] - 2 * w * v[0] + w * w * r[1], g[2]])
+        return eom.acceleration(r, v, g, self.w)
 
     def _hop(self, i, x):
         key = (i, x.tobytes())
@@ -301,59 +301,212 @@ def chart_point(ch, a, b):
     return p + a * t1 + b * t2 + h * n
 
 
+# ---------------------------------------------------------------------------------------- options
+@dataclass(frozen=True)
+class NLPOptions:
+    """What the shooting NLP imposes and how Ipopt solves it (:class:`ShootingNLP`).
+
+    Attributes
+    ----------
+    max_cone_deg : float [deg]
+        Launch and landing cone half-angle.
+    escape : bool
+        Impose |v|^2 <= 2 U at the launch node.
+    max_hop : float or None [m]
+        Chord bound (None: no chord constraint).
+    clearance_min : float [m]
+        Height of the interior interval ends above their clearance planes.
+    objective : {"sum_speed", "sum_speed_squared"}
+    eps : float [m/s]
+        Smoothing of |v| in the objective and the cones.
+    hessian : {"limited-memory", "gauss-newton"}
+    rtol : float
+        Propagation tolerance of the chart passes.
+    method : {"RK45", "DOP853"}
+    ipopt_options : dict or None
+        Extra Ipopt options.
+    max_iter : int
+        Ipopt iterations of a chart pass (final passes: ``FINAL_ITER_FACTOR`` times).
+    """
+
+    max_cone_deg: float = 45.0
+    escape: bool = True
+    max_hop: float | None = None
+    clearance_min: float = 0.0
+    objective: str = "sum_speed"
+    eps: float = 0.0
+    hessian: str = "gauss-newton"
+    rtol: float = 1e-8
+    method: str = "RK45"
+    ipopt_options: dict | None = None
+    max_iter: int = 100
+
+
+@dataclass(frozen=True)
+class PassOptions(NLPOptions):
+    """:func:`solve_passes`' options: the NLP's (:class:`NLPOptions`) and those of the passes.
+
+    Attributes
+    ----------
+    tlo, thi : (H,) float [s] or None
+        Bounds on the times of flight (None: unbounded).
+    m : (H,) int or None
+        Shooting intervals per hop (None: one each).
+    final_rtol : float
+        Propagation tolerance of the final passes.
+    max_outer : int
+        Chart passes at most.
+    surface_tol : float [m]
+        Surface tolerance of the returned nodes (sets the default ``chart_tol``).
+    node_step : float or None [m]
+        First trust box of a free node (None: a quarter of the median seed chord).
+    move_tol : float [m]
+        The chart passes end when no node moves more than this.
+    pass_rtol : float
+        ... or when the objective changes by less than this (relative).
+    progress : bool
+        tqdm bar over the passes.
+    chart_tol : float or None [m]
+        Projection residual above which a node's box shrinks (None: max(surface_tol, 2 % of the normal radius)).
+    final_retries : int
+        Chart-pass retries with more chord margin after a failed final pass.
+    backtrack : bool
+        Chart points far off the mesh move back along their chart (``refine_ipopt``'s second attempt).
+    rescue : bool
+        A stalled facet pass ends with fixed-node passes (proximal, then fixed tofs).
+    """
+
+    tlo: np.ndarray | None = None
+    thi: np.ndarray | None = None
+    m: np.ndarray | None = None
+    final_rtol: float = 1e-9
+    max_outer: int = 3
+    surface_tol: float = 1e-3
+    node_step: float | None = None
+    move_tol: float = 0.01
+    pass_rtol: float = 1e-5
+    progress: bool = False
+    chart_tol: float | None = None
+    final_retries: int = 2
+    backtrack: bool = False
+    rescue: bool = True
+
+    def nlp(self) -> NLPOptions:
+        """The NLP's part of these options."""
+        return NLPOptions(**{f.name: getattr(self, f.name) for f in fields(NLPOptions)})
+
+
+def _options(cls, options, keywords, where):
+    """``options`` (an instance of ``cls`` or None) updated by ``keywords`` (its field names, the old spelling)."""
+    if options is not None and not isinstance(options, cls):
+        raise TypeError(f"{where}: options must be a {cls.__name__} or None, got {type(options).__name__}")
+    names = {f.name for f in fields(cls)}
+    bad = sorted(set(keywords) - names)
+    if bad:
+        raise TypeError(f"{where}: unknown keyword(s) {bad}; use {cls.__name__}'s fields {sorted(names)}")
+    base = options if options is not None else cls()
+    return replace(base, **keywords) if keywords else base
+
+
 # ---------------------------------------------------------------------------------------- the NLP
 class ShootingNLP:
     """One CasADi/Ipopt NLP for a path; charts, normals, planes and bounds are parameters.
 
     Built once per refinement and solved once per pass (warm-started).
+
+    Parameters
+    ----------
+    body : Body
+        Field that is integrated.
+    H : int
+        Number of hops.
+    m : (H,) int
+        Shooting intervals per hop.
+    fixed : (H+1,) bool
+        Nodes that do not move.
+    Vs : float [m/s]
+        Speed scale (the circular speed).
+    tof_scale : (H,) float [s]
+        Time-of-flight scale (the seed's).
+    options : NLPOptions, optional
+        Constraints and Ipopt settings; ``keywords`` (its field names, the old spelling) replace single fields.
+    chord_margin : float [m]
+        Kept for the old call; unused.
     """
 
-    def __init__(self, body, H, m, fixed, *, max_cone_deg, escape, max_hop, clearance_min, objective, eps,
-                 Vs, tof_scale, hessian, rtol, method, ipopt_options, max_iter, chord_margin):
+    def __init__(self, body, H, m, fixed, *, Vs, tof_scale, options: NLPOptions | None = None,
+                 chord_margin: float = 0.0, **keywords):
         import casadi as ca
 
-        self.ca = ca
+        o = _options(NLPOptions, options, keywords, "ShootingNLP")
+        self.ca, self.options = ca, o
         self.H, self.m, self.fixed = H, np.asarray(m, int), np.asarray(fixed, bool)
-        self.arcs = HopArcs(body, m, rtol=rtol, method=method)
-        self.F, self._keep = arcs_function(self.arcs, hessian)
-        K = self.arcs.K
-        self.K = K
+        self.arcs = HopArcs(body, m, rtol=o.rtol, method=o.method)
+        self.F, self._keep = arcs_function(self.arcs, o.hessian)
+        self.K = self.arcs.K
         self.Vs, self.ts = float(Vs), np.asarray(tof_scale, float)
-        nx = 3 * H + H + 2 * (H + 1)
+        x, V, T, AB = self._variables()
+        p, par = self._parameters()
+        nodes, tri = self._nodes(AB, par)
+        Y = self.F(ca.vertcat(ca.horzcat(*nodes[:-1]), V, T))
+        g = self._constraints(V, Y, nodes, tri, par)
+        self._solvers(x, p, self._objective(V), g)
+        self.nodes_fn = ca.Function("nodes", [x, p], [ca.horzcat(*nodes)])
+        self.Y_fn = ca.Function("arcs", [x, p], [Y])
+        self.chord_margin = float(chord_margin)
+
+    def _variables(self):
+        """x (scaled speeds, tofs, chart coordinates) and V (3, H) [m/s], T (1, H) [s], AB (2, H + 1)."""
+        ca, H = self.ca, self.H
+        self.nx = nx = 3 * H + H + 2 * (H + 1)
         x = ca.MX.sym("x", nx)
-        V = ca.reshape(x[:3 * H], 3, H) * Vs
+        V = ca.reshape(x[:3 * H], 3, H) * self.Vs
         T = x[3 * H:4 * H].T * ca.DM(self.ts[None])
         AB = ca.reshape(x[4 * H:], 2, H + 1)
-        # parameters: charts (17 per node), node step scales (1), cone normals (3 per node), 2U per hop,
-        # clearance planes (6 per interior point), chord bound
+        return x, V, T, AB
+
+    def _parameters(self):
+        """p: charts (17 per node), node step scales (1), cone normals (3 per node), 2U per hop, clearance planes
+        (6 per interior point), chord bound per hop, in-facet constraints (9 per node); and its named parts."""
+        ca, H, K = self.ca, self.H, self.K
         n_ch = 17 * (H + 1)
-        n_p = n_ch + (H + 1) + 3 * (H + 1) + H + 6 * H * max(K, 1) + H + 9 * (H + 1)
+        self.np_ = n_p = n_ch + (H + 1) + 3 * (H + 1) + H + 6 * H * max(K, 1) + H + 9 * (H + 1)
         p = ca.MX.sym("p", n_p)
         o = 0
-        CH = ca.reshape(p[o:o + n_ch], 17, H + 1)
+        par = {}
+        par["CH"] = ca.reshape(p[o:o + n_ch], 17, H + 1)
         o += n_ch
-        STEP = p[o:o + H + 1].T
+        par["STEP"] = p[o:o + H + 1].T
         o += H + 1
-        NN = ca.reshape(p[o:o + 3 * (H + 1)], 3, H + 1)
+        par["NN"] = ca.reshape(p[o:o + 3 * (H + 1)], 3, H + 1)
         o += 3 * (H + 1)
-        U2 = p[o:o + H].T
+        par["U2"] = p[o:o + H].T
         o += H
-        PL = ca.reshape(p[o:o + 6 * H * max(K, 1)], 6, H * max(K, 1))
+        par["PL"] = ca.reshape(p[o:o + 6 * H * max(K, 1)], 6, H * max(K, 1))
         o += 6 * H * max(K, 1)
-        MH = p[o:o + H]  # chord bound per hop
+        par["MH"] = p[o:o + H]
         o += H
-        TRI = ca.reshape(p[o:o + 9 * (H + 1)], 9, H + 1)
+        par["TRI"] = ca.reshape(p[o:o + 9 * (H + 1)], 9, H + 1)
+        return p, par
+
+    def _nodes(self, AB, par):
+        """Node positions (chart points) and the in-facet expressions of the free nodes."""
+        CH, STEP, TRI = par["CH"], par["STEP"], par["TRI"]
         nodes, tri = [], []
-        for j in range(H + 1):
+        for j in range(self.H + 1):
             ch = CH[:, j]
             a, b = STEP[j] * AB[0, j], STEP[j] * AB[1, j]
             nodes.append(chart_point(ch, a, b))
             if not self.fixed[j]:
                 for k in range(3):
                     tri.append(TRI[3 * k, j] * a + TRI[3 * k + 1, j] * b - TRI[3 * k + 2, j])
-        X = ca.vertcat(ca.horzcat(*nodes[:-1]), V, T)
-        Y = self.F(X)
-        cth = float(np.cos(np.deg2rad(max_cone_deg)))
+        return nodes, tri
+
+    def _constraints(self, V, Y, nodes, tri, par):
+        """g with its bounds, names and hops (self.lbg, ubg, g_names, g_hops, chord_hops, clear_idx)."""
+        ca, H, K, Vs, o = self.ca, self.H, self.K, self.Vs, self.options
+        NN, U2, PL, MH = par["NN"], par["U2"], par["PL"], par["MH"]
+        cth = float(np.cos(np.deg2rad(o.max_cone_deg)))
         g, lbg, ubg, names = [], [], [], []
 
         g_hops: list = []
@@ -366,7 +519,7 @@ class ShootingNLP:
             names.extend([name] * k)
             g_hops.extend(hops)
 
-        e2 = (eps / Vs) ** 2
+        e2 = (o.eps / Vs) ** 2
         # arrival in units of Vs * tau_seed (its Jacobian in the scaled speeds is O(1)); 1e-6 ~ 0.1 mm here
         arr = ca.horzcat(*[(Y[:3, i] - nodes[i + 1]) / float(Vs * self.ts[i]) for i in range(H)])
         add(ca.vec(arr), 0.0, 0.0, "arrival", np.repeat(np.arange(H), 3).tolist())
@@ -378,11 +531,11 @@ class ShootingNLP:
             dc.append(ca.dot(vf, NN[:, i + 1]) - cth * ca.sqrt(ca.dot(vf, vf) + e2))
         add(ca.vertcat(*lc), 0.0, ca.inf, "launch_cone", list(range(H)))
         add(ca.vertcat(*dc), 0.0, ca.inf, "landing_cone", list(range(H)))
-        if escape:
+        if o.escape:
             add(ca.vertcat(*[(U2[i] - ca.dot(V[:, i], V[:, i])) / Vs**2 for i in range(H)]), 0.0, ca.inf, "escape",
                 list(range(H)))
         self.chord_hops = []
-        if max_hop is not None:
+        if o.max_hop is not None:
             self.chord_hops = [i for i in range(H) if not (self.fixed[i] and self.fixed[i + 1])]
             if self.chord_hops:
                 add(ca.vertcat(*[(ca.sumsqr(nodes[i + 1] - nodes[i]) - MH[i]**2) / MH[i]**2 for i in self.chord_hops]),
@@ -394,39 +547,44 @@ class ShootingNLP:
                 for k in range(int(self.m[i]) - 1):
                     c = i * K + k
                     rk = Y[6 + 3 * k:9 + 3 * k, i]
-                    hc.append(ca.dot(rk - PL[:3, c], PL[3:, c]) - clearance_min)
+                    hc.append(ca.dot(rk - PL[:3, c], PL[3:, c]) - o.clearance_min)
                     self.clear_idx.append((i, k, c))
             if hc:
                 add(ca.vertcat(*hc), 0.0, ca.inf, "clearance", [i for i, _, _ in self.clear_idx])
         if tri:  # final pass: each free node inside its facet (chart = the facet's plane), else inactive
             add(ca.vertcat(*tri), -ca.inf, 0.0, "facet",
                 [j for j in range(H + 1) if not self.fixed[j] for _ in range(3)])
-        sp2 = ca.sum1((V / Vs) ** 2)
-        J = ca.sum2(ca.sqrt(sp2 + e2)) if objective == "sum_speed" else ca.sum2(sp2)
         self.g_names = np.array(names)
         self.g_hops = np.array(g_hops, dtype=int)
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
+        return ca.vertcat(*g)
+
+    def _objective(self, V):
+        ca = self.ca
+        e2 = (self.options.eps / self.Vs) ** 2
+        sp2 = ca.sum1((V / self.Vs) ** 2)
+        return ca.sum2(ca.sqrt(sp2 + e2)) if self.options.objective == "sum_speed" else ca.sum2(sp2)
+
+    def _solvers(self, x, p, J, g):
+        """Ipopt for the chart passes (``solver``) and the final ones (``solver_final``, more iterations)."""
+        ca, o = self.ca, self.options
         opts = {"print_level": 0, "tol": 1e-7, "constr_viol_tol": 1e-7, "acceptable_tol": 1e-2,
                 "acceptable_constr_viol_tol": 1e-5, "acceptable_obj_change_tol": 1e-6, "acceptable_iter": 3,
-                "max_iter": int(max_iter),
-                "mu_strategy": "adaptive", "hessian_approximation": "limited-memory" if hessian == "limited-memory"
+                "max_iter": int(o.max_iter),
+                "mu_strategy": "adaptive", "hessian_approximation": "limited-memory" if o.hessian == "limited-memory"
                 else "exact", "nlp_scaling_method": "gradient-based", "sb": "yes"}
-        if hessian == "limited-memory":
+        if o.hessian == "limited-memory":
             opts["limited_memory_max_history"] = 25
-        if ipopt_options:
-            opts.update(ipopt_options)
-        prob = {"x": x, "p": p, "f": J, "g": ca.vertcat(*g)}
+        if o.ipopt_options:
+            opts.update(o.ipopt_options)
+        prob = {"x": x, "p": p, "f": J, "g": g}
         self.solver = ca.nlpsol("refine_shooting", "ipopt", prob,
                                 {"ipopt": opts, "print_time": False, "error_on_fail": False})
         # the facet and fixed passes decide what is returned: FINAL_ITER_FACTOR times the iterations
         opts_final = dict(opts, max_iter=int(FINAL_ITER_FACTOR * opts["max_iter"]))
         self.solver_final = ca.nlpsol("refine_shooting_final", "ipopt", prob,
                                       {"ipopt": opts_final, "print_time": False, "error_on_fail": False})
-        self.nodes_fn = ca.Function("nodes", [x, p], [ca.horzcat(*nodes)])
-        self.Y_fn = ca.Function("arcs", [x, p], [Y])
-        self.nx, self.np_ = nx, n_p
         self._prob, self._opts, self._solver_prox = prob, opts, None
-        self.chord_margin = float(chord_margin)
 
     def solver_prox(self):
         """The final solver with a proximal term rho |x - x_ref|^2 (scaled variables); parameters (p, x_ref, rho).
@@ -545,115 +703,140 @@ def _shorten_chords(body, P, facet, fixed, max_hop, rel=4e-6):
     return n_moves
 
 
-def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, objective, eps, tlo, thi,
-                 m, hessian, rtol, final_rtol, method, ipopt_options, max_iter, max_outer, surface_tol,
-                 node_step, move_tol, pass_rtol, progress, chart_tol=None, final_retries=2, backtrack=False,
-                 rescue=True):
+def solve_passes(body, path, options: PassOptions | None = None, **keywords):
     """Chart passes, then the final pass with every free node inside its facet. Returns a dict.
 
+    Parameters
+    ----------
+    body : Body
+        Field and mesh of the refinement.
+    path : refine's prepared path
+        Seed nodes, tofs, launches, facets, normals and the fixed-node mask.
+    options : PassOptions, optional
+        Default ``PassOptions()``; ``keywords`` (its field names: ``max_cone_deg=``, ``tlo=``, ``backtrack=``, ...,
+        the call's old spelling) replace single fields.
+
+    Notes
+    -----
     ``backtrack``: a node whose chart point lands more than ``BACKTRACK_FACTOR`` chart_tol off the mesh moves
     back along its chart instead of being projected (``refine_ipopt``'s second attempt).
     """
-    H = len(path.tofs)
-    Vs = float(np.sqrt(body.gm / body.radius))
-    fixed = path.fixed
-    free = np.nonzero(~fixed)[0]
-    if chart_tol is None:
-        chart_tol = max(surface_tol, 0.02 * body.normal_radius)
-    t_build = time.perf_counter()
-    nlp = ShootingNLP(body, H, m, fixed, max_cone_deg=max_cone_deg, escape=escape, max_hop=max_hop,
-                      clearance_min=clearance_min, objective=objective, eps=eps, Vs=Vs, tof_scale=path.tofs.copy(),
-                      hessian=hessian, rtol=rtol, method=method, ipopt_options=ipopt_options, max_iter=max_iter,
-                      chord_margin=0.0)
-    build_time = time.perf_counter() - t_build
-    P = path.nodes.copy()
-    facet = path.facets.copy()
-    Nn = path.normals.copy()
-    V0 = path.v0s.copy()
-    tau = np.clip(path.tofs.copy(), tlo, thi)
-    chord0 = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    step0 = 0.25 * float(np.median(chord0)) if node_step is None else float(node_step)
-    step0 = max(step0, 1e-3)
-    steps = np.where(fixed, 1.0, step0)
-    max_step = 4 * step0
-    mh_final = None if max_hop is None else float(max_hop) * (1 - 2e-6)
-    margin = np.zeros(H)  # extra chord margin per hop after a failed final pass
+    return _Passes(body, path, _options(PassOptions, options, keywords, "solve_passes")).run()
 
-    def chart_radius(s):
-        return max(2.0 * s, 3.0 * body.normal_radius)
 
-    def u2_at(P):
-        return 2.0 * np.asarray(body.potential(P[:-1]), float).reshape(H) if escape else np.zeros(H)
+class _Passes:
+    """State of :func:`solve_passes` between its named stages (set up, pack a pass, solve, after a pass)."""
 
-    X0 = np.vstack([P[:-1].T, V0.T, tau[None]])
-    Ys, _ = nlp.arcs.evaluate(X0)
-    planes = _interior_planes(body, Ys, nlp)
-    passes, total_iter = [], 0
-    status, obj_val = "not run", float("nan")
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=max_outer + 1, desc="refine", unit="pass", leave=False)
-    # speeds: components within twice the largest seed or escape speed; tof: a factor tof_box per pass
-    vmax = 2.0 * max(float(np.linalg.norm(V0, axis=1).max()),
-                     float(np.sqrt(np.max(2.0 * np.asarray(body.potential(P), float)))))
-    vbox = np.full(3 * H, vmax / Vs)
-    tof_box = 2.0
-    converged, final_g, final_ok, retries = False, None, False, 0
-    fixed_stage = False  # the last solve: every node fixed, normals of the returned nodes
-    rescue_stage = 0  # 1: fixed nodes after a stalled facet pass; 2: fixed nodes and times of flight
-    tau_fix = V_fix = None
-    outer = 0
-    while True:
-        final = outer >= max_outer or converged
-        if final:
-            nlp.arcs.rtol = final_rtol
-            nlp.arcs.clear()
-            charts = np.zeros((H + 1, 17))
-            tri = np.tile([0.0, 0.0, 1.0], (H + 1, 3))
-            fsteps = np.ones(H + 1)
-            for j in range(H + 1):
-                if fixed[j]:
-                    charts[j, :3] = P[j]
-                    charts[j, 3:12] = np.eye(3).reshape(-1)
-                else:
-                    charts[j], tri[j], fsteps[j] = facet_chart(body, P[j], int(facet[j]))
-            # chord: the nodes are on the mesh, only the integration round-off is left as margin
-            mh = None if mh_final is None else mh_final
-            if fixed_stage and mh is not None:
-                mh = 1e3 * mh  # the chords are constants now (checked at the returned nodes); no bound to violate
-            pv = nlp.pack_p(charts, fsteps, Nn, u2_at(P), planes, mh, tri)
-            ab_b = np.where(fixed[:, None] | fixed_stage, 0.0, 1.0) * np.ones((H + 1, 2))
-        else:
-            charts = np.zeros((H + 1, 17))
-            for j in range(H + 1):
-                if fixed[j]:
-                    charts[j, :3] = P[j]
-                    charts[j, 3:12] = np.eye(3).reshape(-1)
-                else:
-                    charts[j] = chart(body, P[j], int(facet[j]), Nn[j], chart_radius(steps[j]))
-            mh = None
-            if max_hop is not None:
-                # chart passes keep 2 chart_tol of margin for the projection, but never below a chord the path
-                # already has (a seed on the bound would start infeasible)
-                cur = np.linalg.norm(np.diff(P, axis=0), axis=1)
-                mh = np.minimum(float(max_hop) * (1 - 2e-6),
-                                np.maximum(float(max_hop) - 2.0 * chart_tol - margin, cur))
-            pv = nlp.pack_p(charts, steps, Nn, u2_at(P), planes, mh)
-            ab_b = np.where(fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
-        lo_t = np.maximum(tlo, tau / tof_box) / nlp.ts
-        hi_t = np.minimum(thi, tau * tof_box) / nlp.ts
-        if final and rescue_stage == 2:
+    def __init__(self, body, path, o: PassOptions):
+        self.body, self.path, self.o = body, path, o
+        H = self.H = len(path.tofs)
+        self.Vs = float(np.sqrt(body.gm / body.radius))
+        self.fixed = fixed = path.fixed
+        self.free = np.nonzero(~fixed)[0]
+        self.chart_tol = max(o.surface_tol, 0.02 * body.normal_radius) if o.chart_tol is None else o.chart_tol
+        t_build = time.perf_counter()
+        self.nlp = nlp = ShootingNLP(body, H, o.m, fixed, Vs=self.Vs, tof_scale=path.tofs.copy(), options=o.nlp(),
+                                     chord_margin=0.0)
+        self.build_time = time.perf_counter() - t_build
+        self.P = P = path.nodes.copy()
+        self.facet = path.facets.copy()
+        self.Nn = path.normals.copy()
+        self.V0 = V0 = path.v0s.copy()
+        self.tau = tau = np.clip(path.tofs.copy(), o.tlo, o.thi)
+        chord0 = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        step0 = 0.25 * float(np.median(chord0)) if o.node_step is None else float(o.node_step)
+        self.step0 = step0 = max(step0, 1e-3)
+        self.steps = np.where(fixed, 1.0, step0)
+        self.max_step = 4 * step0
+        self.mh_final = None if o.max_hop is None else float(o.max_hop) * (1 - 2e-6)
+        self.margin = np.zeros(H)  # extra chord margin per hop after a failed final pass
+        X0 = np.vstack([P[:-1].T, V0.T, tau[None]])
+        self.Ys, _ = nlp.arcs.evaluate(X0)
+        self.planes = _interior_planes(body, self.Ys, nlp)
+        self.passes, self.total_iter = [], 0
+        self.obj_val = float("nan")
+        self.max_outer = o.max_outer
+        self.bar = None
+        if o.progress:
+            from tqdm.auto import tqdm
+            self.bar = tqdm(total=self.max_outer + 1, desc="refine", unit="pass", leave=False)
+        # speeds: components within twice the largest seed or escape speed; tof: a factor tof_box per pass
+        vmax = 2.0 * max(float(np.linalg.norm(V0, axis=1).max()),
+                         float(np.sqrt(np.max(2.0 * np.asarray(body.potential(P), float)))))
+        self.vbox = np.full(3 * H, vmax / self.Vs)
+        self.tof_box = 2.0
+        self.converged, self.final_g, self.final_ok, self.retries = False, None, False, 0
+        self.fixed_stage = False  # the last solve: every node fixed, normals of the returned nodes
+        self.rescue_stage = 0  # 1: fixed nodes after a stalled facet pass; 2: fixed nodes and times of flight
+        self.tau_fix = self.V_fix = None
+        self.outer = 0
+
+    def _u2_at(self, P):
+        H = self.H
+        return 2.0 * np.asarray(self.body.potential(P[:-1]), float).reshape(H) if self.o.escape else np.zeros(H)
+
+    def _fixed_chart(self, charts, j):
+        charts[j, :3] = self.P[j]
+        charts[j, 3:12] = np.eye(3).reshape(-1)
+
+    def _final_params(self):
+        """Parameters and chart-coordinate bounds of a final pass (facet planes; fixed nodes when fixed_stage)."""
+        H, nlp, P = self.H, self.nlp, self.P
+        nlp.arcs.rtol = self.o.final_rtol
+        nlp.arcs.clear()
+        charts = np.zeros((H + 1, 17))
+        tri = np.tile([0.0, 0.0, 1.0], (H + 1, 3))
+        fsteps = np.ones(H + 1)
+        for j in range(H + 1):
+            if self.fixed[j]:
+                self._fixed_chart(charts, j)
+            else:
+                charts[j], tri[j], fsteps[j] = facet_chart(self.body, P[j], int(self.facet[j]))
+        # chord: the nodes are on the mesh, only the integration round-off is left as margin
+        mh = None if self.mh_final is None else self.mh_final
+        if self.fixed_stage and mh is not None:
+            mh = 1e3 * mh  # the chords are constants now (checked at the returned nodes); no bound to violate
+        pv = nlp.pack_p(charts, fsteps, self.Nn, self._u2_at(P), self.planes, mh, tri)
+        ab_b = np.where(self.fixed[:, None] | self.fixed_stage, 0.0, 1.0) * np.ones((H + 1, 2))
+        return charts, pv, ab_b
+
+    def _chart_params(self):
+        """Parameters and chart-coordinate bounds of a chart pass (local surface fits, trust boxes)."""
+        H, nlp, P, o = self.H, self.nlp, self.P, self.o
+        charts = np.zeros((H + 1, 17))
+        for j in range(H + 1):
+            if self.fixed[j]:
+                self._fixed_chart(charts, j)
+            else:
+                radius = max(2.0 * self.steps[j], 3.0 * self.body.normal_radius)
+                charts[j] = chart(self.body, P[j], int(self.facet[j]), self.Nn[j], radius)
+        mh = None
+        if o.max_hop is not None:
+            # chart passes keep 2 chart_tol of margin for the projection, but never below a chord the path
+            # already has (a seed on the bound would start infeasible)
+            cur = np.linalg.norm(np.diff(P, axis=0), axis=1)
+            mh = np.minimum(float(o.max_hop) * (1 - 2e-6),
+                            np.maximum(float(o.max_hop) - 2.0 * self.chart_tol - self.margin, cur))
+        pv = nlp.pack_p(charts, self.steps, self.Nn, self._u2_at(P), self.planes, mh)
+        ab_b = np.where(self.fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
+        return charts, pv, ab_b
+
+    def _solve(self, final, pv, ab_b):
+        """One Ipopt solve; returns (solution or None, converged?, the pass's record)."""
+        H, nlp, o, tau = self.H, self.nlp, self.o, self.tau
+        lo_t = np.maximum(o.tlo, tau / self.tof_box) / nlp.ts
+        hi_t = np.minimum(o.thi, tau * self.tof_box) / nlp.ts
+        if final and self.rescue_stage == 2:
             lo_t = hi_t = tau / nlp.ts
-        lbx = np.concatenate([-vbox, lo_t, -ab_b.reshape(-1)])
-        ubx = np.concatenate([vbox, hi_t, ab_b.reshape(-1)])
-        x0 = nlp.pack_x(V0, tau, np.zeros((H + 1, 2)))
-        n_ev0, n_pr0, ge0, at0 = (nlp.arcs.n_eval, nlp.arcs.n_propagations, nlp.arcs.gravity_evaluations,
-                                  nlp.arcs.time)
+        lbx = np.concatenate([-self.vbox, lo_t, -ab_b.reshape(-1)])
+        ubx = np.concatenate([self.vbox, hi_t, ab_b.reshape(-1)])
+        x0 = nlp.pack_x(self.V0, tau, np.zeros((H + 1, 2)))
+        a = nlp.arcs
+        n_ev0, n_pr0, ge0, at0 = a.n_eval, a.n_propagations, a.gravity_evaluations, a.time
         ts = time.perf_counter()
         err = None
         try:
-            if final and rescue_stage == 1:
+            if final and self.rescue_stage == 1:
                 solver = nlp.solver_prox()
                 pv_s = np.concatenate([pv, x0, [PROX_WEIGHT]])
             else:
@@ -666,17 +849,18 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
         wall = time.perf_counter() - ts
         status = str(st.get("return_status", "unknown")) if err is None else f"exception: {err}"
         it = int(st.get("iter_count", 0))
-        total_iter += it
-        stage = ("fixed_tof" if rescue_stage == 2 else "fixed" if fixed_stage else "facet") if final else "chart"
-        rec = {"pass": outer, "final": final, "stage": stage,
+        self.total_iter += it
+        stage = (("fixed_tof" if self.rescue_stage == 2 else "fixed" if self.fixed_stage else "facet") if final
+                 else "chart")
+        rec = {"pass": self.outer, "final": final, "stage": stage,
                "status": status, "iterations": it, "wall_time": wall,
-               "callback_time": nlp.arcs.time - at0, "arc_evaluations": nlp.arcs.n_eval - n_ev0,
-               "propagations": nlp.arcs.n_propagations - n_pr0,
-               "gravity_evaluations": nlp.arcs.gravity_evaluations - ge0,
+               "callback_time": a.time - at0, "arc_evaluations": a.n_eval - n_ev0,
+               "propagations": a.n_propagations - n_pr0,
+               "gravity_evaluations": a.gravity_evaluations - ge0,
                "n_f": int(st.get("n_call_nlp_f", 0)), "n_g": int(st.get("n_call_nlp_g", 0)),
                "n_jac_g": int(st.get("n_call_nlp_jac_g", 0)), "n_hess": int(st.get("n_call_nlp_hess_l", 0))}
-        passes.append(rec)
-        outer += 1
+        self.passes.append(rec)
+        self.outer += 1
         ok = sol is not None and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         if sol is not None and not ok:
             # the largest scaled constraint violation of the last iterate, and which constraint it is
@@ -690,143 +874,175 @@ def solve_passes(body, path, *, max_cone_deg, escape, max_hop, clearance_min, ob
             # a chart pass only has to bring the nodes closer: its last iterate is used when it is feasible
             if not final and status in USABLE:
                 ok = viol < USABLE_VIOLATION
-        if bar is not None:
-            bar.update(1)
-        if sol is None:
+        return sol, ok, rec
+
+    def run(self):
+        nlp = self.nlp
+        while True:
+            final = self.outer >= self.max_outer or self.converged
+            charts, pv, ab_b = self._final_params() if final else self._chart_params()
+            sol, ok, rec = self._solve(final, pv, ab_b)
+            if self.bar is not None:
+                self.bar.update(1)
+            if sol is None:
+                if final:
+                    break
+                self.converged = True  # keep the last accepted point; the final pass runs from it
+                continue
+            xs = np.asarray(sol["x"]).reshape(-1)
+            obj_prev = self.obj_val
+            V_new, T_new, AB = nlp.unpack_x(xs)
+            Cp = np.asarray(nlp.nodes_fn(xs, pv)).T
+            Y_new = np.asarray(nlp.Y_fn(xs, pv))
+            rec.update(objective=float(sol["f"]), dv=float(np.linalg.norm(V_new, axis=1).sum()))
             if final:
-                break
-            converged = True  # keep the last accepted point; the final pass runs from it
-            continue
-        xs = np.asarray(sol["x"]).reshape(-1)
-        obj_prev = obj_val
-        V_new, T_new, AB = nlp.unpack_x(xs)
-        Cp = np.asarray(nlp.nodes_fn(xs, pv)).T
-        Y_new = np.asarray(nlp.Y_fn(xs, pv))
-        rec.update(objective=float(sol["f"]), dv=float(np.linalg.norm(V_new, axis=1).sum()))
-        if final:
-            V0, tau, Ys = V_new, T_new, Y_new
-            final_ok = ok
-            final_g = np.asarray(sol["g"]).reshape(-1)
-            if len(free):
-                q, d, f = body.surface.closest(Cp[free])
-                rec["residual"] = float(d.max())
-                rec["move"] = float(np.linalg.norm(Cp[free] - P[free], axis=1).max())
-                P[free] = Cp[free]
-                facet[free] = f
-            if ok and not fixed_stage and len(free) and not path.user_normals:
-                # the in-facet moves change the local normals of the cones: solve once more with the nodes
-                # fixed and the normals of the returned nodes, so every constraint holds where it is checked
-                N_new = local_normals(body.surface, P[free], body.normal_radius)
-                turn = float(np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", N_new, Nn[free]), -1, 1))).max())
-                rec["normal_turn_deg"] = turn
-                if turn > 1e-3:
-                    Nn[free] = N_new
-                    planes = _interior_planes(body, Ys, nlp)
-                    fixed_stage = True
-                    tau_fix, V_fix = tau.copy(), V0.copy()
+                if self._after_final(sol, ok, rec, V_new, T_new, Y_new, Cp):
                     continue
-            if not ok and rescue and not fixed_stage and len(free) and sol is not None:
-                # the facet pass stalled (iteration limit, infeasible): fix the nodes where it ended (on the mesh,
-                # chords shortened in-facet to the bound) and re-solve the launches alone - H independent two-point
-                # problems, which converge where the coupled in-facet problem does not
-                P[free] = q
-                n_short = _shorten_chords(body, P, facet, fixed, max_hop)
-                if not path.user_normals:
-                    Nn[free] = local_normals(body.surface, P[free], body.normal_radius)
-                planes = _interior_planes(body, Ys, nlp)
-                fixed_stage, rescue_stage = True, 1
-                tau_fix, V_fix = tau.copy(), V0.copy()
-                rec.update(rescue="fixed", shortened=n_short)
+                break
+            if not ok:
+                self.converged = True
+                log.info("refine pass %d: %s; final pass from the last accepted point", self.outer - 1,
+                         rec["status"])
                 continue
-            if not ok and rescue and fixed_stage and rescue_stage < 2 and len(free):
-                # the fixed-node pass did not converge either (the tof direction is nearly flat, the Gauss-Newton
-                # Hessian has no curvature along it): keep the times of flight of the last facet iterate and solve
-                # the launches alone (a square arrival system with the cones, escape and clearance as bounds)
-                if tau_fix is not None:
-                    tau, V0 = tau_fix, V_fix
-                rescue_stage = 2
-                rec["rescue"] = "fixed_tof"
-                continue
-            if not ok and retries < final_retries and max_hop is not None and not fixed_stage:
-                # the projection lengthened a chord that sat on its bound: more margin, one more chart pass
-                chords = np.linalg.norm(np.diff(P, axis=0), axis=1)
-                margin = np.maximum(margin, chords - float(max_hop) + 2 * chart_tol)
-                retries += 1
-                converged = False
-                max_outer = outer + 1
-                rec["retry"] = True
-                continue
-            break
-        if not ok:
-            converged = True
-            log.info("refine pass %d: %s; final pass from the last accepted point", outer - 1, status)
-            continue
-        obj_val = rec["objective"]
-        V0, tau, Ys = V_new, T_new, Y_new
+            self._after_chart(rec, obj_prev, V_new, T_new, Y_new, AB, Cp, charts)
+        if self.bar is not None:
+            self.bar.close()
+        return self._result()
+
+    def _after_final(self, sol, ok, rec, V_new, T_new, Y_new, Cp) -> bool:
+        """Take a final pass's nodes; True when another final pass follows (fixed, rescue, retry)."""
+        body, path, P, free, o = self.body, self.path, self.P, self.free, self.o
+        self.V0, self.tau, self.Ys = V_new, T_new, Y_new
+        self.final_ok = ok
+        self.final_g = np.asarray(sol["g"]).reshape(-1)
+        if len(free):
+            q, d, f = body.surface.closest(Cp[free])
+            rec["residual"] = float(d.max())
+            rec["move"] = float(np.linalg.norm(Cp[free] - P[free], axis=1).max())
+            P[free] = Cp[free]
+            self.facet[free] = f
+        if ok and not self.fixed_stage and len(free) and not path.user_normals:
+            # the in-facet moves change the local normals of the cones: solve once more with the nodes
+            # fixed and the normals of the returned nodes, so every constraint holds where it is checked
+            N_new = local_normals(body.surface, P[free], body.normal_radius)
+            turn = float(np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", N_new, self.Nn[free]), -1, 1))).max())
+            rec["normal_turn_deg"] = turn
+            if turn > 1e-3:
+                self.Nn[free] = N_new
+                self.planes = _interior_planes(body, self.Ys, self.nlp)
+                self.fixed_stage = True
+                self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+                return True
+        if not ok and o.rescue and not self.fixed_stage and len(free):
+            # the facet pass stalled (iteration limit, infeasible): fix the nodes where it ended (on the mesh,
+            # chords shortened in-facet to the bound) and re-solve the launches with a proximal term about the
+            # last iterate (the Gauss-Newton Hessian has almost no curvature along the times of flight)
+            P[free] = q
+            n_short = _shorten_chords(body, P, self.facet, self.fixed, o.max_hop)
+            if not path.user_normals:
+                self.Nn[free] = local_normals(body.surface, P[free], body.normal_radius)
+            self.planes = _interior_planes(body, self.Ys, self.nlp)
+            self.fixed_stage, self.rescue_stage = True, 1
+            self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+            rec.update(rescue="fixed", shortened=n_short)
+            return True
+        if not ok and o.rescue and self.fixed_stage and self.rescue_stage < 2 and len(free):
+            # the fixed-node pass did not converge either: keep the times of flight of the last facet iterate and
+            # solve the launches alone (a square arrival system with the cones, escape and clearance as bounds)
+            if self.tau_fix is not None:
+                self.tau, self.V0 = self.tau_fix, self.V_fix
+            self.rescue_stage = 2
+            rec["rescue"] = "fixed_tof"
+            return True
+        if not ok and self.retries < o.final_retries and o.max_hop is not None and not self.fixed_stage:
+            # the projection lengthened a chord that sat on its bound: more margin, one more chart pass
+            chords = np.linalg.norm(np.diff(P, axis=0), axis=1)
+            self.margin = np.maximum(self.margin, chords - float(o.max_hop) + 2 * self.chart_tol)
+            self.retries += 1
+            self.converged = False
+            self.max_outer = self.outer + 1
+            rec["retry"] = True
+            return True
+        return False
+
+    def _after_chart(self, rec, obj_prev, V_new, T_new, Y_new, AB, Cp, charts):
+        """Project a chart pass's nodes onto the mesh (backtracking far ones), resize the trust boxes, stop test."""
+        body, path, P, free, fixed, o = self.body, self.path, self.P, self.free, self.fixed, self.o
+        H, steps, chart_tol = self.H, self.steps, self.chart_tol
+        self.obj_val = obj_val = rec["objective"]
+        self.V0, self.tau, self.Ys = V_new, T_new, Y_new
         move = np.abs(AB * steps[:, None]).max(axis=1)
         move[fixed] = 0.0
         res = np.zeros(H + 1)
         if len(free):
             q, d, f = body.surface.closest(Cp[free])
             res[free] = d
-            # a node whose chart point is far off the mesh (the fit missed a boulder or a cliff) would jump onto
-            # terrain the pass never saw: backtrack its move along the chart until the point is on the mesh
-            far = np.nonzero(d > BACKTRACK_FACTOR * chart_tol)[0] if backtrack else np.zeros(0, int)
-            n_back = 0
-            for k in far:
-                j = free[k]
-                a, b = AB[j] * steps[j]
-                qk, dk, fk = P[j], 0.0, facet[j]
-                for s in BACKTRACK_STEPS:
-                    qs, ds, fs = body.surface.closest(chart_point(charts[j], s * a, s * b)[None])
-                    if float(ds[0]) <= chart_tol:
-                        qk, dk, fk = qs[0], float(ds[0]), int(fs[0])
-                        break
-                q[k], d[k], f[k] = qk, dk, fk
-                n_back += 1
-            if n_back and max_hop is not None:
-                # a backtracked node and a neighbour that moved fully can end farther apart than the chord bound:
-                # those hops' free ends go back to where the pass started (which met the bound)
-                Pn = P.copy()
-                Pn[free] = q
-                for _ in range(H):
-                    long_ = np.nonzero(np.linalg.norm(np.diff(Pn, axis=0), axis=1)
-                                       > float(max_hop) * (1 - 2e-6) - chart_tol)[0]
-                    ends = [j for i in long_ for j in (i, i + 1) if not fixed[j] and not np.array_equal(Pn[j], P[j])]
-                    if not ends:
-                        break
-                    for j in ends:
-                        k = int(np.searchsorted(free, j))
-                        Pn[j], q[k], d[k], f[k] = P[j], P[j], 0.0, facet[j]
-                        n_back += 1
-            if backtrack:
+            n_back = self._backtrack(q, d, f, AB, charts) if o.backtrack else 0
+            if o.backtrack:
                 rec["backtracked"] = n_back
             if n_back:
                 rec["residual_before_backtrack"] = float(res.max())
                 res[free] = d
-            P[free], facet[free] = q, f
+            P[free], self.facet[free] = q, f
             if not path.user_normals:
-                Nn[free] = local_normals(body.surface, q, body.normal_radius)
+                self.Nn[free] = local_normals(body.surface, q, body.normal_radius)
         active = np.abs(AB).max(axis=1) > 0.98
-        shrink = np.maximum(0.5 * move, 0.05 * step0)
-        steps = np.where(fixed, 1.0, np.where(res > chart_tol, np.minimum(steps, shrink),
-                                              np.where(active, np.minimum(2 * steps, max_step), steps)))
-        planes = _interior_planes(body, Ys, nlp)
+        shrink = np.maximum(0.5 * move, 0.05 * self.step0)
+        self.steps = steps = np.where(fixed, 1.0, np.where(res > chart_tol, np.minimum(steps, shrink),
+                                                           np.where(active, np.minimum(2 * steps, self.max_step),
+                                                                    steps)))
+        self.planes = _interior_planes(body, self.Ys, self.nlp)
         rec.update(residual=float(res.max()), move=float(move.max()),
                    max_step=float(steps[~fixed].max()) if len(free) else 0.0)
         log.info("refine pass %d: %s, %d iterations, dv %.6g m/s, node move %.3g m, residual %.3g m",
-                 outer - 1, status, it, rec["dv"], rec["move"], rec["residual"])
-        if bar is not None:
-            bar.set_postfix(dv=f"{rec['dv']:.5f}", it=it)
-        if float(move.max()) < move_tol or (np.isfinite(obj_prev) and abs(obj_prev - obj_val)
-                                            <= pass_rtol * abs(obj_val)):
-            converged = True
-    if bar is not None:
-        bar.close()
-    last = passes[-1]
-    return {"nodes": P, "v0s": V0, "tofs": tau, "normals": Nn, "facets": facet, "passes": passes,
-            "iterations": total_iter, "status": last["status"], "final_ok": bool(last["final"]) and final_ok,
-            "converged": converged, "objective": obj_val, "build_time": build_time,
-            "arc_time": nlp.arcs.time, "arc_evaluations": nlp.arcs.n_eval,
-            "propagations": nlp.arcs.n_propagations, "gravity_evaluations": nlp.arcs.gravity_evaluations,
-            "arcs": Ys, "nlp": nlp, "g": final_g}
+                 self.outer - 1, rec["status"], rec["iterations"], rec["dv"], rec["move"], rec["residual"])
+        if self.bar is not None:
+            self.bar.set_postfix(dv=f"{rec['dv']:.5f}", it=rec["iterations"])
+        if float(move.max()) < o.move_tol or (np.isfinite(obj_prev) and abs(obj_prev - obj_val)
+                                              <= o.pass_rtol * abs(obj_val)):
+            self.converged = True
+
+    def _backtrack(self, q, d, f, AB, charts) -> int:
+        """Move chart points far off the mesh back along their charts (q, d, f updated in place); the count."""
+        body, P, free, fixed, facet, steps = self.body, self.P, self.free, self.fixed, self.facet, self.steps
+        chart_tol, max_hop = self.chart_tol, self.o.max_hop
+        # a node whose chart point is far off the mesh (the fit missed a boulder or a cliff) would jump onto
+        # terrain the pass never saw: backtrack its move along the chart until the point is on the mesh
+        far = np.nonzero(d > BACKTRACK_FACTOR * chart_tol)[0]
+        n_back = 0
+        for k in far:
+            j = free[k]
+            a, b = AB[j] * steps[j]
+            qk, dk, fk = P[j], 0.0, facet[j]
+            for s in BACKTRACK_STEPS:
+                qs, ds, fs = body.surface.closest(chart_point(charts[j], s * a, s * b)[None])
+                if float(ds[0]) <= chart_tol:
+                    qk, dk, fk = qs[0], float(ds[0]), int(fs[0])
+                    break
+            q[k], d[k], f[k] = qk, dk, fk
+            n_back += 1
+        if n_back and max_hop is not None:
+            # a backtracked node and a neighbour that moved fully can end farther apart than the chord bound:
+            # those hops' free ends go back to where the pass started (which met the bound)
+            Pn = P.copy()
+            Pn[free] = q
+            for _ in range(self.H):
+                long_ = np.nonzero(np.linalg.norm(np.diff(Pn, axis=0), axis=1)
+                                   > float(max_hop) * (1 - 2e-6) - chart_tol)[0]
+                ends = [j for i in long_ for j in (i, i + 1) if not fixed[j] and not np.array_equal(Pn[j], P[j])]
+                if not ends:
+                    break
+                for j in ends:
+                    k = int(np.searchsorted(free, j))
+                    Pn[j], q[k], d[k], f[k] = P[j], P[j], 0.0, facet[j]
+                    n_back += 1
+        return n_back
+
+    def _result(self) -> dict:
+        nlp, last = self.nlp, self.passes[-1]
+        return {"nodes": self.P, "v0s": self.V0, "tofs": self.tau, "normals": self.Nn, "facets": self.facet,
+                "passes": self.passes, "iterations": self.total_iter, "status": last["status"],
+                "final_ok": bool(last["final"]) and self.final_ok, "converged": self.converged,
+                "objective": self.obj_val, "build_time": self.build_time, "arc_time": nlp.arcs.time,
+                "arc_evaluations": nlp.arcs.n_eval, "propagations": nlp.arcs.n_propagations,
+                "gravity_evaluations": nlp.arcs.gravity_evaluations, "arcs": self.Ys, "nlp": nlp, "g": self.final_g}
