@@ -108,6 +108,7 @@ def main(argv=None) -> int:
     from tqdm.auto import tqdm
 
     load0 = os.getloadavg()
+    print(f"hopopt {hopopt.__version__} from {os.path.dirname(hopopt.__file__)}; load {load0[0]:.1f}", flush=True)
     rows, failed = [], False
     for name in args.bodies:
         body = load_body(name)
