@@ -26,9 +26,6 @@ MAX_PARAMS = 12
 
 #: "module:qualname" -> why it still offends (owner). Remove an entry when the function is fixed.
 KNOWN = {
-    # helper "ms13" (shooting.py, issue 13)
-    "planning/shooting.py:ShootingNLP.__init__": "112 lines, 18 parameters (refine)",
-    "planning/shooting.py:solve_passes": "205 lines, 25 parameters (refine)",
 }
 
 

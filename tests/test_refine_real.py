@@ -203,7 +203,9 @@ def _campaign():
 
 @pytest.mark.slow
 @pytest.mark.long
-@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 0)])
+@pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 0),
+                                     # failed before the stalled-facet-pass rescue (seed returned)
+                                     ("itokawa_like", 3), ("itokawa_like", 11), ("itokawa", 1)])
 def test_campaign_pairs_refined(name, k):
     """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
     holds on the exact one and is cheaper than its EA seed."""
@@ -235,3 +237,45 @@ def test_fig6_example_ea_refine_finishes(tmp_path, itokawa_4k):
     assert res.returncode == 0, f"{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
     assert list(tmp_path.rglob("*.png"))
     assert "EA path" not in res.stdout, res.stdout  # not the fallback to the EA's path
+
+
+def test_shorten_chords_keeps_nodes_in_their_facets(bilobe):
+    """A chord 1 mm over max_hop is brought under the bound by an in-facet move of a free end; fixed ends stay."""
+    from hopopt.planning.shooting import _shorten_chords
+
+    b = bilobe
+    f0 = 10
+    tri = np.asarray(b.mesh.triangles[f0])
+    p0 = tri.mean(axis=0)
+    far = p0 + 30.0 * (tri[0] - p0) / np.linalg.norm(tri[0] - p0) + np.array([0.0, 0.0, 5.0])
+    P = np.array([far, p0])
+    c = float(np.linalg.norm(P[1] - P[0]))
+    max_hop = c - 1e-3
+    facet = np.array([0, f0])
+    fixed = np.array([True, False])
+    n = _shorten_chords(b, P, facet, fixed, max_hop)
+    assert n == 1
+    assert np.array_equal(P[0], far)
+    assert np.linalg.norm(P[1] - P[0]) <= max_hop * (1 - 4e-6)
+    q, d, f = b.surface.closest(P[1:])
+    assert d[0] < 1e-9 and int(f[0]) == f0
+    # nothing to do when every chord meets the bound; a fixed-only hop is left alone
+    assert _shorten_chords(b, P, facet, fixed, 2 * c) == 0
+    assert _shorten_chords(b, P.copy(), facet, np.array([True, True]), max_hop) == 0
+
+
+def test_pass_options_take_the_old_keywords():
+    """solve_passes / ShootingNLP accept an options object or the old keywords (one field each); a wrong name
+    is an error that names it."""
+    from hopopt.planning.shooting import NLPOptions, PassOptions, _options
+
+    o = _options(PassOptions, None, {"max_hop": 50.0, "backtrack": True, "max_iter": 7}, "solve_passes")
+    assert (o.max_hop, o.backtrack, o.max_iter, o.rescue) == (50.0, True, 7, True)
+    assert o.nlp() == NLPOptions(max_hop=50.0, max_iter=7)
+    base = PassOptions(max_outer=5)
+    assert _options(PassOptions, base, {}, "solve_passes") is base
+    assert _options(PassOptions, base, {"move_tol": 1.0}, "solve_passes") == PassOptions(max_outer=5, move_tol=1.0)
+    with pytest.raises(TypeError, match="max_hopp"):
+        _options(PassOptions, None, {"max_hopp": 1.0}, "solve_passes")
+    with pytest.raises(TypeError, match="PassOptions"):
+        _options(PassOptions, NLPOptions(), {}, "solve_passes")
