@@ -178,7 +178,6 @@ def test_no_recursive_solve_hop():
 #: hopopt.dynamics.eom (the coordinator removes an entry when that branch lands; same rule as KNOWN)
 KNOWN_EOM_COPIES = {
     "escape.py": "escapes()' right-hand side (env18)",
-    "planning/shooting.py": "HopArcs._accel (ms13)",
     "touchdown/settle.py": "the sliding phase's effective acceleration (env18)",
 }
 
