@@ -161,12 +161,10 @@ def escapes(body, r, v, *, t_max: float | None = None, decisive_radii: float = D
     h0 = float(body.signed_height(r0))
     eps = 1e-6 * R
 
+    from .dynamics.eom import state_derivative
+
     def rhs(t, y):
-        g = body.acceleration(y[:3])
-        return np.array([y[3], y[4], y[5],
-                         g[0] + 2 * w * y[4] + w * w * y[0],
-                         g[1] - 2 * w * y[3] + w * w * y[1],
-                         g[2]])
+        return state_derivative(y[:3], y[3:], body.acceleration(y[:3]), w)
 
     def far(t, y):
         return float(np.dot(y[:3], y[:3])) - rd * rd

@@ -177,8 +177,6 @@ def test_no_recursive_solve_hop():
 #: modules that still write the rotating-frame equations of motion themselves -> who moves them onto
 #: hopopt.dynamics.eom (the coordinator removes an entry when that branch lands; same rule as KNOWN)
 KNOWN_EOM_COPIES = {
-    "escape.py": "escapes()' right-hand side (env18)",
-    "touchdown/settle.py": "the sliding phase's effective acceleration (env18)",
 }
 
 #: names a spin rate goes by in hopopt's code

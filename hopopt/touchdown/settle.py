@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import _validate as V
-from ..dynamics import ImpactSearch, Trajectory, jacobi_constant, locate_impact, propagate
+from ..dynamics import ImpactSearch, Trajectory, eom, jacobi_constant, locate_impact, propagate
 from ..dynamics import forces as F
 from .contact import ContactModel, impulse
 
@@ -225,12 +225,11 @@ def _arc_apex_length(body, tr: Trajectory, t_end: float) -> tuple[float, float]:
 
 def _slide(body, model: ContactModel, p, f, v, t, t_end, max_steps, ds, forces=()):
     """Sliding phase: (status, point, facet, velocity, time, path (k, 3), times (k,), distance)."""
-    w = body.omega
     path, times = [p.copy()], [t]
     dist = 0.0
     for _ in range(max_steps):
         n = model.normal(body, p, f)
-        g = _effective_gravity(body, p) - 2.0 * np.cross(w, v)
+        g = eom.acceleration(p, v, body.acceleration(p), body.spin_rate)  # gravity, centrifugal and Coriolis
         if forces:
             g = g + F.total(forces, t, p, v)
         gn = float(g @ n)
