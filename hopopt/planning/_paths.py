@@ -79,8 +79,10 @@ class RefineOptions:
     ----------
     max_cone_deg : float [deg]
         Launch and landing cone half-angle about the local normal, in (0, 90).
-    escape : bool
-        Enforce |v0|^2 <= 2 U(r0).
+    escape : {"paper", "rotating"} or bool or None
+        Launch-speed criterion (:func:`hopopt.escape.launch_speed_limit`): ``"paper"`` (or True) enforces
+        |v0|^2 <= 2 U(r0); ``"rotating"`` negative inertial energy, |v0 + omega x r0|^2 <= 2 U(r0) (``omega`` the
+        body's spin, ``r0`` the launch node, moving with it); False or None: not checked.
     clearance_min : float [m]
         Interior interval nodes at least this far above the tangent plane of their closest facet
         (``refine_scp``: only checked on the polished hops).
@@ -112,7 +114,7 @@ class RefineOptions:
     """
 
     max_cone_deg: float = 45.0
-    escape: bool = True
+    escape: object = True
     clearance_min: float = 0.0
     objective: str = "sum_speed"
     polish: object = True
@@ -128,13 +130,48 @@ class RefineOptions:
     def __post_init__(self):
         _check_common(self.max_cone_deg, self.objective, None, self.clearance_min)
         _check_fields(self, {
-            "escape": V.boolean, "free_tof": V.boolean, "surface_tol": _with(V.nonnegative, "m"),
+            "escape": _escape_check, "free_tof": V.boolean, "surface_tol": _with(V.nonnegative, "m"),
             "polish_tol": _with(V.positive, "m"), "angle_tol_deg": _with(V.nonnegative, "deg"),
             "node_step": _opt(V.positive, "m"), "max_iter": _opt(V.nonnegative_int), "rtol": _opt(V.rtol)})
 
     @classmethod
     def coerce(cls, value, name: str = "options"):
         return options_object(value, cls, name)
+
+
+def _escape_check(value, name):
+    if value is None or isinstance(value, (bool, np.bool_)):
+        return value
+    from ..escape import CRITERIA
+
+    if not isinstance(value, str) or value not in CRITERIA:
+        raise ValueError(f"{name}={value!r}: use one of {', '.join(repr(c) for c in CRITERIA)}, True (= 'paper') "
+                         "or False / None (not checked)")
+    return value
+
+
+def _escape_criterion(escape) -> str | None:
+    """``RefineOptions.escape`` as a criterion name: ``"paper"`` / ``"rotating"``, or None (not checked)."""
+    if isinstance(escape, str):
+        return escape
+    return "paper" if escape else None
+
+
+def _escape_limits(body, P, V0, escape) -> np.ndarray | None:
+    """Launch-speed limits [m/s], (H,), of the hops from ``P[:H]`` with velocities ``V0`` (H, 3) under the
+    criterion ``escape`` (None when not checked); along each hop's own launch direction for ``"rotating"``."""
+    crit = _escape_criterion(escape)
+    if crit is None:
+        return None
+    H = len(V0)
+    if crit == "paper":
+        return np.atleast_1d(body.escape_speed(P[:H]))
+    from ..escape import launch_speed_limit
+
+    V0 = np.asarray(V0, float).reshape(H, 3)
+    moving = np.linalg.norm(V0, axis=1) > 0
+    d = np.where(moving[:, None], V0, 1.0)  # a zero speed is within any limit; its direction is immaterial
+    return np.atleast_1d(launch_speed_limit(body, np.asarray(P[:H], float), d, crit))
 
 
 def _opt(check, *args):
@@ -290,17 +327,17 @@ def _polish(pbody, nodes, tofs, v0s, tol):
     return hops, viol
 
 
-def _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape):
+def _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape, body=None):
     """The polished hops judged by the one admissibility rule, :class:`~hopopt.constraints.HopLimits` (angles from
     solve_hop's local normals; tolerance bands: ``angle_tol_deg``, 1 mm of clearance, 1e-6 of the chord).
 
     The arc must not pass below the surface (``clearance_min`` > 0 is the NLP's constraint on its interval
     nodes and is not re-imposed on the polished arc); hops that did not converge are reported by :func:`_polish`.
     """
-    lim = HopLimits(max_cone_deg=max_cone_deg, escape="paper" if escape else None,
+    lim = HopLimits(max_cone_deg=max_cone_deg, escape=_escape_criterion(escape),
                     min_clearance=min(clearance_min, 0.0), max_chord=max_hop, angle_tol_deg=angle_tol_deg,
                     clearance_tol=1e-3, chord_rtol=1e-6, require_clearance=False)
-    return [v for i, h in enumerate(hops) if h.success for v in lim.violations(h, index=i)]
+    return [v for i, h in enumerate(hops) if h.success for v in lim.violations(h, body, index=i)]
 
 
 def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop, clearance_min, escape,
@@ -311,7 +348,7 @@ def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop,
         violations = violations + pv
         if len(hops) == len(tofs):
             v0s = np.stack([h.v0 for h in hops])
-        violations += _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape)
+        violations += _hop_violations(hops, max_cone_deg, max_hop, clearance_min, angle_tol_deg, escape, pbody)
     total = float(np.linalg.norm(v0s, axis=1).sum())
     success = bool(solver_ok and not violations)
     if success:
@@ -339,7 +376,7 @@ def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, 
     def add(name, i, amt, unit, text):
         out.append(Violation(name, int(i), float(amt), unit, f"hop {i}: {text}", stage))
 
-    ve = np.atleast_1d(body.escape_speed(P[:-1])) if escape else None
+    ve = _escape_limits(body, P, V0, escape)
     for i in range(H):
         miss = float(np.linalg.norm(ends[i, :3] - P[i + 1]))
         if not miss <= arrival_tol:
@@ -349,7 +386,7 @@ def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, 
             if not ang - max_cone_deg <= angle_tol_deg:
                 add(name, i, ang - max_cone_deg, "deg",
                     f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
-        if escape:
+        if ve is not None:
             sp = float(np.linalg.norm(V0[i]))
             if not sp - float(ve[i]) <= speed_tol:
                 add("escape", i, sp - ve[i], "m/s", f"|v0| {sp:.4g} m/s > escape speed {float(ve[i]):.4g} m/s")

@@ -297,8 +297,8 @@ class SearchOptions(_Checked):
     escape : {"paper", "rotating"}
         The launch-speed criterion of the whole plan (:func:`hopopt.escape.launch_speed_limit`): the paper's
         ``|v0| < sqrt(2U)`` or the rotating frame's negative inertial energy. It judges the search's edges (the
-        EA's cost too), the final checks and ``PlanResult.margins["escape"]``. The refiners check the paper's in
-        their NLP: ``"ea+refine"`` and ``"ea+scp"`` raise a ValueError with ``"rotating"``.
+        EA's cost too), the refiners' NLPs (``"ea+refine"``, ``"ea+scp"``: ``RefineOptions.escape``, unless
+        ``refine=`` sets its own), the final checks and ``PlanResult.margins["escape"]``.
     """
 
     body: object = None
@@ -446,10 +446,6 @@ def _problem(body, start, goal, waypoints, max_hop, method, seed, groups, progre
         if groups["search"].disturbance is not None:
             raise ValueError(f"method={method!r} cannot plan under SearchOptions.disturbance yet (its refiner "
                              "ignores forces): use method='rrt' or 'ea', which fly every stage under them")
-        if groups["search"].escape != "paper":
-            raise ValueError(f"method={method!r} checks the paper's escape criterion sqrt(2U) in its NLP, not "
-                             f"SearchOptions.escape={groups['search'].escape!r}: use method='rrt' or 'ea', or "
-                             "escape='paper'")
     start = V.vector3(start, "start")
     goal = V.vector3(goal, "goal")
     wps = [V.vector3(w, f"waypoints[{i}]") for i, w in enumerate(waypoints)]
@@ -577,7 +573,8 @@ def _refine_stage(pb: _Problem, s: _Search, path: _Path) -> tuple[_Path, float |
     t0 = time.perf_counter()
     # a hair inside the bounds: the optimiser lands on them, the final re-solve must not cross them
     opts = dict(v0=path.v0, waypoint_mask=np.asarray(path.fixed), max_hop=s.max_hop * (1 - 1e-5),
-                max_cone_deg=45.0 - max(float(s.cone_margin_deg), REFINE_CONE_SLACK_DEG), polish=False)
+                max_cone_deg=45.0 - max(float(s.cone_margin_deg), REFINE_CONE_SLACK_DEG), polish=False,
+                escape=pb.search.escape)  # the plan's criterion in the refiner's NLP (RefineOptions.escape)
     if pb.method == "ea+refine":
         # the final stage re-solves and verifies every hop on the exact field; the refinement checks
         # its returned path on the search field only (an exact re-propagation here would cost as much again)

@@ -14,7 +14,9 @@ The convex subproblem (second-order cone programme)
     s.t. linearised arrival = next node + s_i          (virtual buffer s_i)
          |v - (v.n) n| <= tan(theta) (v.n)             (launch cone, exact)
          same for -v_f (linearised)                    (landing cone)
-         |v0_i + dv_i| <= v_e(r0) + grad v_e . dr0     (escape, linearised)
+         |v0_i + dv_i| <= v_e(r0) + grad v_e . dr0     (escape, linearised; with RefineOptions
+                                                        escape="rotating" the left side is the inertial
+                                                        |v0_i + dv_i + w x (r0 + dr0)|, w the spin)
          |r_{i+1} - r_i| <= max_hop                    (chord, exact in the planes)
          |dv|_inf, |dtau|, |dab|_inf <= trust region
 
@@ -54,6 +56,7 @@ from ._paths import (
     Violation,
     _check_common,
     _check_fields,
+    _escape_criterion,
     _finish,
     _fixed_chord_violations,
     _fold_options,
@@ -83,6 +86,11 @@ def _linearise(body, P, V0, tau, rtol):
         a = eom.acceleration(xf[:3], xf[3:], body.acceleration(xf[:3]), w)
         out.append((xf, tr.stm, a))
     return out
+
+
+def _cross_mat(w):
+    """(3, 3) matrix of ``x -> w x x``."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 def _misses(lin, P):
@@ -142,6 +150,8 @@ class _SCP:
         self.Vs = Vs = float(np.sqrt(body.gm / body.radius))
         self.lam = (10.0 * Vs / Ls) if so.penalty is None else float(so.penalty)
         self.lam_v = 10.0  # per m/s of cone or escape excess (the cost is O(1) per m/s)
+        self.rotating = _escape_criterion(o.escape) == "rotating"
+        self.omega = np.asarray(body.omega, float)
         self.lam_max = 1e4 * self.lam
         self.n_penalty = 0
         self.tan_c = np.tan(np.deg2rad(o.max_cone_deg))
@@ -180,7 +190,9 @@ class _SCP:
                 vn = vec @ n
                 e_v += max(0.0, float(np.linalg.norm(vec - vn * n) - self.tan_c * vn))
             if self.o.escape:
-                e_v += max(0.0, float(np.linalg.norm(V[i]) - self.body.escape_speed(Pn[i])))
+                # the speed the escape constraint limits: |v0| (paper), |v0 + omega x r0| (rotating)
+                vin = V[i] + np.cross(self.omega, Pn[i]) if self.rotating else V[i]
+                e_v += max(0.0, float(np.linalg.norm(vin) - self.body.escape_speed(Pn[i])))
             if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
                 e_l += max(0.0, float(np.linalg.norm(Pn[i + 1] - Pn[i]) - max_hop))
         return e_v, e_l
@@ -221,7 +233,9 @@ class _SCP:
                 U = float(body.potential(P[i]))
                 ve = np.sqrt(2 * U)
                 gv = body.acceleration(P[i]) / ve
-                cons.append(cp.norm(v) <= ve + gv @ dr0 + el[i, 2])
+                # rotating: the inertial launch velocity v0 + omega x r0, exact in (dv, dr0) like |v0|
+                vin = v + np.cross(self.omega, P[i]) + _cross_mat(self.omega) @ dr0 if self.rotating else v
+                cons.append(cp.norm(vin) <= ve + gv @ dr0 + el[i, 2])
             if max_hop is not None and not (path.fixed[i] and path.fixed[i + 1]):
                 cons.append(cp.norm(P[i + 1] + dr1 - P[i] - dr0) <= max_hop + el_len[i])
             cons.append(cp.norm(dv[i], "inf") <= trust * self.v_scale[i])

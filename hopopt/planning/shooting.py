@@ -372,7 +372,10 @@ class ShootingNLP:
         add(ca.vertcat(*lc), 0.0, ca.inf, "launch_cone", list(range(H)))
         add(ca.vertcat(*dc), 0.0, ca.inf, "landing_cone", list(range(H)))
         if escape:
-            add(ca.vertcat(*[(U2[i] - ca.dot(V[:, i], V[:, i])) / Vs**2 for i in range(H)]), 0.0, ca.inf, "escape",
+            # "rotating": the inertial launch velocity V_i + w x P_i (P_i the launch node, w the spin)
+            Vi = [V[:, i] + ca.cross(ca.DM(np.asarray(body.omega, float)), nodes[i]) if escape == "rotating"
+                  else V[:, i] for i in range(H)]
+            add(ca.vertcat(*[(U2[i] - ca.dot(Vi[i], Vi[i])) / Vs**2 for i in range(H)]), 0.0, ca.inf, "escape",
                 list(range(H)))
         self.chord_hops = []
         if max_hop is not None:

@@ -23,6 +23,8 @@ from ..geometry import local_normals
 from ._paths import (
     RefineResult,
     Violation,
+    _escape_criterion,
+    _escape_limits,
     _finish,
     _fixed_chord_violations,
     _plane_basis,
@@ -191,7 +193,12 @@ def _build_pass(s: _State, max_hop) -> _Pass:
         opti.subject_to(ca.vertcat(*p) >= 0)
     if s.o.escape:
         grav = body.gravity_function("callback")
-        ec = ca.vertcat(*[2 * grav(node_expr[i])[0] / Vs**2 - ca.dot(Vh[:, i], Vh[:, i]) for i in range(H)])
+        if _escape_criterion(s.o.escape) == "rotating":  # inertial launch velocity v0 + omega x r0 (scaled)
+            w = ca.DM(np.asarray(body.omega, float))
+            vin = [Vh[:, i] + ca.cross(w, node_expr[i]) / Vs for i in range(H)]
+        else:
+            vin = [Vh[:, i] for i in range(H)]
+        ec = ca.vertcat(*[2 * grav(node_expr[i])[0] / Vs**2 - ca.dot(vin[i], vin[i]) for i in range(H)])
         opti.subject_to(ec >= 0)
     pre, var = [], []
     if max_hop is not None:
@@ -324,6 +331,7 @@ def _nlp_violations(body, P, V0, Svals, Evals, Nn, M, max_cone_deg, escape, max_
     """
     out = []
     H = len(V0)
+    ves = _escape_limits(body, P, V0, escape)
 
     def add(name, i, amt, unit, text):
         out.append(Violation(name, int(i), float(amt), unit, f"hop {i}: {text}"))
@@ -343,8 +351,8 @@ def _nlp_violations(body, P, V0, Svals, Evals, Nn, M, max_cone_deg, escape, max_
             if ang - max_cone_deg > tol_deg:
                 add(name, i, ang - max_cone_deg, "deg",
                     f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
-        if escape:
-            ve = float(body.escape_speed(P[i]))
+        if ves is not None:
+            ve = float(ves[i])
             sp = float(np.linalg.norm(V0[i]))
             if sp - ve > tol_speed:
                 add("escape", i, sp - ve, "m/s", f"|v0| {sp:.4g} m/s > escape speed {ve:.4g} m/s")
