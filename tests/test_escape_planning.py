@@ -109,13 +109,78 @@ def test_plan_path_applies_the_rotating_criterion_everywhere(sphere):
     assert not np.allclose(paper.margins["escape"], rot.margins["escape"][: len(paper.hops)])
 
 
-def test_refiners_refuse_the_rotating_criterion(sphere):
-    b = sphere
-    start = b.closest_point(np.array([R, 0.0, 0.0]))[0]
-    goal = b.closest_point(np.array([R, -20.0, 0.0]))[0]
-    for method in ("ea+refine", "ea+scp"):
-        with pytest.raises(ValueError, match=r"SearchOptions.escape='rotating'.*method='rrt' or 'ea'"):
-            plan_path(b, start, goal, method=method, search={"escape": "rotating"})
+def _westward_pair(b, middle):
+    """Two westward hops over 160 deg of the equator through a free node near ``middle``, each tof <= 1500 s
+    (short: the unconstrained optimum launches hop 0 above sqrt(2U), 0.1109 m/s against 0.1053 m/s)."""
+    def at(deg, z=0.0):
+        return b.closest_point(np.array([R * np.cos(np.radians(deg)), R * np.sin(np.radians(deg)), z]))[0]
+    return np.stack([at(0.0), b.closest_point(np.asarray(middle, float))[0], at(-160.0)]), [1500.0, 1500.0]
+
+
+def _options(b, escape):
+    from hopopt import RefineOptions
+
+    return RefineOptions(escape=escape, max_cone_deg=80.0, polish=b, tof_bounds=(375.0, 1500.0))
+
+
+def _limits(b, res):
+    """Per hop: |v0|, |v0 + w x r0|, sqrt(2U(r0)), |w x r0| [m/s]."""
+    P, V = np.asarray(res.nodes[:-1], float), np.asarray(res.v0s, float)
+    u = np.cross(b.omega, P)
+    return (np.linalg.norm(V, axis=1), np.linalg.norm(V + u, axis=1), np.atleast_1d(b.escape_speed(P)),
+            np.linalg.norm(u, axis=1))
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "scp"])
+def test_refiners_enforce_the_criterion_they_are_given(sphere, solver):
+    """refine_ipopt / refine_scp with RefineOptions.escape="rotating" on the sphere at 85 % of break-up: a westward
+    launch above the paper's sqrt(2U) (and so far above the all-direction bound sqrt(2U) - |w x r0|), bound
+    (|v0 + w x r0| <= sqrt(2U)); with "paper" the bound |v0| <= sqrt(2U) is active on the refined path and costs more.
+
+    On a sphere (an axisymmetric field) a hop that lands is always inertially bound (see the module docstring), so
+    the rotating bound itself cannot be the active one there; the paper's is, and the two optima differ.
+    """
+    from hopopt.planning.refine import refine_ipopt
+    from hopopt.planning.scp import refine_scp
+
+    b = sphere.with_gravity("point_mass")
+    # refine_scp (convex subproblems, one local optimum each) starts at the off-equator middle node
+    # refine_ipopt finds from the midpoint
+    middle = [R * np.cos(np.radians(-80.0)), R * np.sin(np.radians(-80.0)), 10.0] if solver == "ipopt" \
+        else [2.4, -89.4, -43.7]
+    nodes, tofs = _westward_pair(b, middle)
+    fn = refine_ipopt if solver == "ipopt" else refine_scp
+    res = {esc: fn(b, nodes, tofs, options=_options(b, esc)) for esc in ("rotating", "paper", False)}
+    rot, paper = res["rotating"], res["paper"]
+    assert rot.success and paper.success, (rot.message, paper.message)
+    speed, inertial, ve, u = _limits(b, rot)
+    assert (inertial <= ve * (1 + 1e-6)).all()
+    assert (inertial_energy(b, rot.nodes[:-1], rot.v0s) < 0).all()
+    assert speed.max() > ve[speed.argmax()] * 1.04 > ve[speed.argmax()] - u[speed.argmax()]  # westward, > sqrt(2U)
+    assert (rot.hops[int(speed.argmax())].v0 @ np.array([0.0, -1.0, 0.0])) > 0  # hop 0 flies west (-y at x = R)
+    # the polished hops pass the one admissibility rule under the same criterion
+    lim = HopLimits(max_cone_deg=80.0, escape="rotating", angle_tol_deg=0.1)  # the refiners' cone tolerance
+    assert all(not lim.violations(h, b) for h in rot.hops)
+    # the rotating bound is not binding on this path: the refined optimum is the unconstrained one
+    np.testing.assert_allclose(rot.total_dv, res[False].total_dv, rtol=1e-5)
+    # the paper's: |v0| <= sqrt(2U) on every hop, active on one, and a dearer optimum
+    speed_p, _, ve_p, _ = _limits(b, paper)
+    assert (speed_p <= ve_p * (1 + 1e-6)).all()
+    assert np.max(speed_p / ve_p) == pytest.approx(1.0, abs=2e-4)
+    assert paper.total_dv > rot.total_dv * (1 + 5e-4)
+
+
+def test_refine_options_escape_takes_a_criterion():
+    from hopopt import RefineOptions
+    from hopopt.planning._paths import _escape_criterion
+
+    assert [_escape_criterion(RefineOptions(escape=e).escape) for e in (True, False, None, "paper", "rotating")] \
+        == ["paper", None, None, "paper", "rotating"]
+    assert RefineOptions().escape is True  # the default as it was
+    with pytest.raises(ValueError, match=r"RefineOptions.escape='jacobi'.*'paper', 'rotating'"):
+        RefineOptions(escape="jacobi")
+    with pytest.raises(ValueError, match="RefineOptions.escape"):
+        RefineOptions(escape=1)
     with pytest.raises(ValueError, match="SearchOptions.escape"):
         SearchOptions(escape="jacobi")
 
