@@ -33,7 +33,8 @@ The earlier transcriptions stay for comparison (``integrator="rk4"``, ``"rk4_gra
   the projection distance is below ``surface_tol``; first and last node and
   the waypoints are fixed;
 * cones in smooth form (v.n)^2 >= cos^2(theta) |v|^2 with v.n >= 0; escape
-  |v0|^2 <= 2 U(r0); chord |r_{i+1} - r_i|^2 <= max_hop^2; clearance: interior
+  |v0|^2 <= 2 U(r0) (``RefineOptions.escape="rotating"``: |v0 + omega x r0|^2,
+  the inertial launch velocity); chord |r_{i+1} - r_i|^2 <= max_hop^2; clearance: interior
   interval nodes above the tangent plane of their closest facet by
   ``clearance_min``; objective sum sqrt(|v0|^2 + eps^2);
 * variables are scaled (positions by the body radius, speeds by the circular
