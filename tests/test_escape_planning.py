@@ -227,3 +227,53 @@ def test_plan_on_didymos_differs_the_paper_rejects_a_bound_hop(didymos):
     assert h.escape_speed < h.delta_v < lim  # above sqrt(2U), below the rotating limit
     assert inertial_energy(b.exact, h.r0, h.v0) < 0
     assert not escapes(b.with_gravity("fast"), h.r0, h.v0)
+
+
+@pytest.mark.slow
+def test_refiners_plan_on_didymos_under_the_rotating_criterion(didymos):
+    """plan_path(method="ea+refine" / "ea+scp", search=SearchOptions(escape="rotating")) on the Didymos case above:
+    the refined path is returned, every hop bound (negative inertial energy, below the rotating limit) and verified
+    on the exact field, while the paper's criterion finds no path. And the refiners' NLPs on the direct hop at its
+    fixed 7535 s flight (launch 0.463 m/s > sqrt(2U) = 0.432 m/s, nothing left to optimise): "rotating" returns it,
+    "paper" rejects it for its speed.
+
+    The plans' refiners keep the EA's flight times (``free_tof=False``): from this small EA's seed (9919 s) Ipopt
+    with free flight times does not converge (2400 iterations, ~60 s) under the rotating bound, nor without one,
+    while the paper's tighter bound keeps it near and it converges (0.0967 m/s at 14104 s); plan_path then keeps
+    the EA's path."""
+    from hopopt import RefineOptions
+    from hopopt.planning.refine import refine_ipopt
+    from hopopt.planning.scp import refine_scp
+
+    b = didymos
+    centres = b.mesh.triangles_center
+    start, goal = (centres[np.argmin(np.linalg.norm(centres - p, axis=1))]
+                   for p in (np.array([119.0, -386.0, 30.0]), np.array([236.0, -343.0, -17.0])))
+    for method in ("ea+refine", "ea+scp"):
+        # (the paper's criterion finds no path here: test_plan_on_didymos_differs_the_paper_rejects_a_bound_hop)
+        rot = plan_path(b, start, goal, max_hop=140.0, seed=0, method=method, ea={"population": 4, "generations": 3},
+                        refine={"free_tof": False},
+                        search=SearchOptions(escape="rotating", tof_mean=7535.0, tof_std=0.0, iterations=60))
+        assert rot.success and "verified" in rot.message, rot.message
+        assert rot.stage_results["refine"].success, rot.stage_results["refine"].message
+        for h in rot.hops:
+            assert h.delta_v < launch_speed_limit(b.exact, h.r0, h.v0, "rotating")
+            assert inertial_energy(b.exact, h.r0, h.v0) < 0
+    fast = b.with_gravity("fast")
+    direct = HopOracle(fast).solve(start, goal, 7535.0)
+    nodes = np.stack([direct.r0, direct.rf])
+    # cones of 60 deg: the escape criterion alone decides; checked on the refiners' (fast) field
+    for fn, kw in ((refine_ipopt, {"ipopt": {"verify": None}}), (refine_scp, {})):
+        res = {esc: fn(fast, nodes, [7535.0], v0=direct.v0[None], **kw,
+                       options=RefineOptions(escape=esc, free_tof=False, polish=False, max_cone_deg=60.0))
+               for esc in ("paper", "rotating")}
+        rot, paper = res["rotating"], res["paper"]
+        assert rot.success, rot.message
+        (v0,) = rot.v0s
+        u = np.cross(fast.omega, rot.nodes[0])
+        ve = float(fast.escape_speed(rot.nodes[0]))
+        assert np.linalg.norm(v0) > 1.05 * ve and np.linalg.norm(v0 + u) <= ve * (1 + 1e-6)
+        # the paper's NLP has no feasible point (Ipopt: infeasible, the seed returned; SCP: escape excess left)
+        assert not paper.success, paper.message
+        assert ("Infeasible" in paper.message) if fn is refine_ipopt else \
+            [v.name for v in paper.violations] == ["cone_or_escape"], paper.message
