@@ -277,3 +277,32 @@ def test_refiners_plan_on_didymos_under_the_rotating_criterion(didymos):
         assert not paper.success, paper.message
         assert ("Infeasible" in paper.message) if fn is refine_ipopt else \
             [v.name for v in paper.violations] == ["cone_or_escape"], paper.message
+
+
+@pytest.mark.parametrize("solver", ["stm", "rk4", "scp"])  # "cvodes" shares rk4's NLP (35 s here)
+def test_refiners_keep_a_bound_westward_launch_above_sqrt_2u(westward, solver):
+    """The westward quarter-round hop at its fixed 1600 s (nothing to optimise, 80 deg cones): every refiner (the
+    Ipopt integrators and SCP) returns its 10.72 cm/s launch under "rotating" (|v0 + w x r0| <= sqrt(2U)) and finds
+    no feasible point under "paper" (sqrt(2U) = 10.53 cm/s)."""
+    from hopopt import RefineOptions
+    from hopopt.planning.refine import refine_ipopt
+    from hopopt.planning.scp import refine_scp
+
+    b, r0, rf, tof = westward
+    seed = solve_hop(b, r0, rf, tof)
+
+    def run(esc):
+        o = RefineOptions(escape=esc, max_cone_deg=80.0, free_tof=False, polish=b)
+        if solver == "scp":
+            return refine_scp(b, np.stack([r0, rf]), [tof], v0=seed.v0[None], options=o)
+        return refine_ipopt(b, np.stack([r0, rf]), [tof], v0=seed.v0[None], options=o,
+                            ipopt={"integrator": solver})
+
+    rot, paper = run("rotating"), run("paper")
+    assert rot.success, rot.message
+    speed, inertial, ve, u = _limits(b, rot)
+    assert speed[0] > 1.01 * ve[0] and inertial[0] <= ve[0] * (1 + 1e-6)
+    np.testing.assert_allclose(rot.v0s[0], seed.v0, atol=1e-6 * ve[0])
+    assert not paper.success
+    assert any(v.name in ("escape", "cone_or_escape") for v in paper.violations) or "Infeasible" in paper.message, \
+        paper.message
