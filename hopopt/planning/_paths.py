@@ -114,7 +114,7 @@ class RefineOptions:
     """
 
     max_cone_deg: float = 45.0
-    escape: object = True
+    escape: str | bool | None = True
     clearance_min: float = 0.0
     objective: str = "sum_speed"
     polish: object = True
