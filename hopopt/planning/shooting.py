@@ -310,8 +310,8 @@ class NLPOptions:
     ----------
     max_cone_deg : float [deg]
         Launch and landing cone half-angle.
-    escape : bool
-        Impose |v|^2 <= 2 U at the launch node.
+    escape : bool or {"paper", "rotating"}
+        Impose |v|^2 <= 2 U at the launch node (True or "paper"), or |v + w x r|^2 <= 2 U ("rotating").
     max_hop : float or None [m]
         Chord bound (None: no chord constraint).
     clearance_min : float [m]
@@ -330,7 +330,7 @@ class NLPOptions:
     """
 
     max_cone_deg: float = 45.0
-    escape: bool = True
+    escape: bool | str = True
     max_hop: float | None = None
     clearance_min: float = 0.0
     objective: str = "sum_speed"
@@ -532,7 +532,10 @@ class ShootingNLP:
         add(ca.vertcat(*lc), 0.0, ca.inf, "launch_cone", list(range(H)))
         add(ca.vertcat(*dc), 0.0, ca.inf, "landing_cone", list(range(H)))
         if o.escape:
-            add(ca.vertcat(*[(U2[i] - ca.dot(V[:, i], V[:, i])) / Vs**2 for i in range(H)]), 0.0, ca.inf, "escape",
+            # "rotating": the inertial launch velocity V_i + w x P_i (P_i the launch node, w the spin)
+            w = ca.DM(np.asarray(self.arcs.body.omega, float))
+            Vi = [V[:, i] + ca.cross(w, nodes[i]) if o.escape == "rotating" else V[:, i] for i in range(H)]
+            add(ca.vertcat(*[(U2[i] - ca.dot(Vi[i], Vi[i])) / Vs**2 for i in range(H)]), 0.0, ca.inf, "escape",
                 list(range(H)))
         self.chord_hops = []
         if o.max_hop is not None:
