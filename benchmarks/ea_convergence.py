@@ -7,8 +7,10 @@ the mean and standard deviation over the seeds of the best cost J (Eq. 10), then
 per variant the first generation from which that standard deviation stays below
 ``--target-std``, the hop solves per run, the final hop counts and the injected
 samples that ever survived a selection. With ``--refine`` each run's best path is
-refined by SCP (``ea+scp``, on the search body) and the spread of the refined
-costs is printed against the best of them.
+refined (``--refiner scp``: ``ea+scp``'s SCP on the search body; ``--refiner ipopt``:
+``ea+refine``'s Ipopt multiple shooting on the search body, checked on the exact
+field) and per run the EA best, the refined cost, success, the excess over the best
+refined run, the hop counts and the wall time are printed.
 
 Variants (keyword arguments of ``evolve``):
 
@@ -26,14 +28,18 @@ its runs ends at the smallest hop count of any run in the study, and (when ``pap
 in the study) its mean best cost at ``--target-gen`` is at least ``--min-gain`` below the
 paper variant's, and (unless ``--no-require-std``) the paper's own claim, std(best) <=
 ``--target-std`` at ``--target-gen`` (met by ``pack+adapt+packinject``, not by ``paper`` or
-``pack+adapt``: docs/ea_convergence.md); ``--refine`` adds that every refined run is within
-``--refine-spread`` of the best refined run.
+``pack+adapt``: docs/ea_convergence.md); ``--refine`` adds that every run's refinement succeeded and lands
+within ``--refine-spread`` of the best refined run (a failed refinement reports the seed's cost).
 
 Usage::
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/ea_convergence.py                      # 3 variants, 4 seeds x 30 gens
     python benchmarks/ea_convergence.py --seeds 10 --generations 50 --target-gen 30 --log out/ea.log
     python benchmarks/ea_convergence.py --body itokawa_like --population 6 --generations 12 --seeds 3
+    python benchmarks/ea_convergence.py --variants pack+adapt+packinject --seeds 1 --first-seed 4 --refine \
+        --refiner ipopt --save out/ea-4.npz                                          # one seed, Ipopt-refined
+    python benchmarks/ea_convergence.py --variants pack+adapt+packinject --refine --refiner ipopt \
+        --load out/ea-0.npz out/ea-4.npz out/ea-7.npz                                # one table of saved runs
 """
 
 from __future__ import annotations
@@ -91,6 +97,64 @@ def run(body, variant: str, seed: int, args):
     return r, o.hops_solved, time.perf_counter() - t0, surv[0]
 
 
+def refine_run(body, b, args) -> dict:
+    """Refine one run's best path ``b`` (a ``res`` record) as ``args.refiner`` says; a dict of the outcome.
+
+    ``"scp"``: :func:`~hopopt.planning.scp.refine_scp` on the search body (``polish=False``), the study's old
+    refinement. ``"ipopt"``: :func:`~hopopt.planning.refine.refine_ipopt` as ``plan_path(method="ea+refine")``
+    calls it (the search body's field, the end points fixed, ``max_hop`` a hair inside the EA's, the EA's launch
+    velocities as the seed, ``polish=False``), but with every check of the returned path repeated on the exact
+    field (``verify="exact"``, as benchmarks/refine_campaign.py does; plan_path leaves that to its final stage).
+    The cone bound is the refiners' default in both cases (the EA here searches without plan_path's cone margin).
+    """
+    from hopopt.planning.refine import refine_keywords
+
+    mask = np.zeros(len(b["nodes"]), bool)
+    mask[[0, -1]] = True
+    opts = dict(v0=b["v0"], waypoint_mask=mask, max_hop=args.delta * (1 - 1e-5), polish=False)
+    t0 = time.perf_counter()
+    if args.refiner == "ipopt":
+        from hopopt.planning.refine import refine_ipopt
+
+        rr = refine_ipopt(body, b["nodes"], b["tofs"], **refine_keywords({}, "ipopt", defaults={**opts,
+                                                                                                 "verify": "exact"}))
+    else:
+        from hopopt.planning.scp import refine_scp
+
+        rr = refine_scp(body, b["nodes"], b["tofs"], **refine_keywords({}, "scp", defaults=opts))
+    wall = time.perf_counter() - t0
+    dv = float(rr.total_dv) if np.isfinite(rr.total_dv) else np.inf
+    return dict(refiner=args.refiner, dv=dv, success=bool(rr.success), message=rr.message, hops=len(rr.tofs),
+                wall=wall, nodes=np.asarray(rr.nodes), tofs=np.asarray(rr.tofs), iterations=rr.iterations)
+
+
+def refine_table(body, res, seeds, args) -> list[str]:
+    """Refine (or, from ``--load``, reuse) each run's best; the table lines. Sets ``res[v, sd]["refined"]``."""
+    head = (f"{'variant':>22} {'seed':>4} {'EA best':>8} {'refined':>8} {'success':>7} {'excess':>7} "
+            f"{'hops':>9} {'wall[s]':>7}")
+    out = [f"{args.refiner} refinement of each run's best ({body.name}, {body.gravity.name} field"
+           f"{', checks repeated on the exact field' if args.refiner == 'ipopt' else ''}); excess over the best "
+           "refined run of the variant", head, "-" * len(head)]
+    for v in args.variants:
+        for sd in tqdm(seeds, desc=f"{args.refiner} {v}", leave=False):
+            b = res[v, sd]
+            rec = b.get("refined")
+            if rec is None or rec.get("refiner") != args.refiner:
+                if args.load:
+                    raise SystemExit(f"{v} seed {sd}: no {args.refiner} refinement saved; rerun without --load")
+                b["refined"] = refine_run(body, b, args)
+        dv = np.array([res[v, sd]["refined"]["dv"] for sd in seeds])
+        best = dv.min()
+        for sd, x in zip(seeds, dv, strict=True):
+            r = res[v, sd]["refined"]
+            r["excess"] = float(x / best - 1)
+            out.append(f"{v:>22} {sd:4d} {res[v, sd]['hb'][-1]:8.4f} {x:8.4f} {str(r['success']):>7} "
+                       f"{100 * r['excess']:6.2f}% {res[v, sd]['n_hops']:>4d}->{r['hops']:<4d} {r['wall']:7.1f}")
+            if not r["success"]:
+                out.append(f"{'':>27}{r['message'][:150]}")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--body", default="fast", choices=["fast", "4k", "1k", "itokawa_like"],
@@ -111,7 +175,10 @@ def main(argv=None):
     ap.add_argument("--min-gain", type=float, default=0.05,
                     help="claimed relative drop of the mean best cost against the paper variant")
     ap.add_argument("--target-gen", type=int, default=None, help="generation (default: generations)")
-    ap.add_argument("--refine", action="store_true", help="refine each run's best by SCP and report the spread")
+    ap.add_argument("--refine", action="store_true", help="refine each run's best and report the spread")
+    ap.add_argument("--refiner", default="scp", choices=["scp", "ipopt"],
+                    help="scp: refine_scp on the search body (ea+scp); ipopt: refine_ipopt as ea+refine does, with "
+                         "the checks repeated on the exact field")
     ap.add_argument("--refine-spread", type=float, default=0.01, help="largest refined excess over the best")
     ap.add_argument("--log", default=None, help="also write the table to this file")
     ap.add_argument("--save", default=None, help="write the per-run histories to this .npz")
@@ -200,25 +267,18 @@ def main(argv=None):
             lines.append(f"CLAIM {args.claim}: mean best at generation {tg} {100 * gain:.1f} % below the paper "
                          f"variant's (claimed >= {100 * args.min_gain:g} %) -> {'MET' if met else 'NOT MET'}")
     if args.refine:
-        from hopopt.planning.refine import RefineOptions
-        from hopopt.planning.scp import refine_scp
         lines.append("")
-        lines.append("SCP refinement of each run's best (search body, polish=False)")
-        for v in args.variants:
-            dv = []
-            for sd in tqdm(seeds, desc=f"SCP {v}", leave=False):
-                b = res[v, sd]
-                mask = np.zeros(len(b["nodes"]), bool)
-                mask[[0, -1]] = True
-                rr = refine_scp(body, b["nodes"], b["tofs"], v0=b["v0"], waypoint_mask=mask,
-                                max_hop=args.delta * (1 - 1e-5), options=RefineOptions(polish=False))
-                dv.append(rr.total_dv if rr.success or np.isfinite(rr.total_dv) else np.inf)
-            dv = np.array(dv)
-            spread = dv / dv.min() - 1
-            lines.append(f"{v:>20}: refined " + " ".join(f"{x:.4f}" for x in dv) + f"; worst excess over the best "
-                         f"{100 * spread.max():.2f} % (target {100 * args.refine_spread:g} %)")
-            if v == args.claim:
-                ok &= bool(spread.max() <= args.refine_spread)
+        lines += refine_table(body, res, seeds, args)
+        if args.claim in args.variants:
+            exc = [res[args.claim, sd]["refined"]["excess"] for sd in seeds]
+            n_ok = sum(res[args.claim, sd]["refined"]["success"] for sd in seeds)
+            met = bool(max(exc) <= args.refine_spread) and n_ok == len(seeds)
+            ok &= met
+            lines.append(f"CLAIM {args.claim}: every run refined ({args.refiner}: {n_ok}/{len(seeds)} succeeded) and "
+                         f"within {100 * args.refine_spread:g} % of the best refined (worst {100 * max(exc):.2f} %) "
+                         f"-> {'MET' if met else 'NOT MET'}")
+        if args.save and not args.load:
+            np.savez(args.save, runs=np.array(res, dtype=object))
     text = "\n".join(lines)
     print(text)
     if args.log:
