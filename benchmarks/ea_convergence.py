@@ -45,6 +45,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import sys
 import time
@@ -112,20 +113,25 @@ def refine_run(body, b, args) -> dict:
     mask = np.zeros(len(b["nodes"]), bool)
     mask[[0, -1]] = True
     opts = dict(v0=b["v0"], waypoint_mask=mask, max_hop=args.delta * (1 - 1e-5), polish=False)
+    for item in args.refine_set:
+        key, _, value = item.partition("=")
+        opts[key] = ast.literal_eval(value)
     t0 = time.perf_counter()
     if args.refiner == "ipopt":
         from hopopt.planning.refine import refine_ipopt
 
-        rr = refine_ipopt(body, b["nodes"], b["tofs"], **refine_keywords({}, "ipopt", defaults={**opts,
-                                                                                                 "verify": "exact"}))
+        rr = refine_ipopt(body, b["nodes"], b["tofs"], **refine_keywords({}, "ipopt", defaults={"verify": "exact",
+                                                                                                 **opts}))
     else:
         from hopopt.planning.scp import refine_scp
 
         rr = refine_scp(body, b["nodes"], b["tofs"], **refine_keywords({}, "scp", defaults=opts))
     wall = time.perf_counter() - t0
     dv = float(rr.total_dv) if np.isfinite(rr.total_dv) else np.inf
+    worst = max((abs(float(x.amount)) for x in rr.violations), default=0.0)
     return dict(refiner=args.refiner, dv=dv, success=bool(rr.success), message=rr.message, hops=len(rr.tofs),
-                wall=wall, nodes=np.asarray(rr.nodes), tofs=np.asarray(rr.tofs), iterations=rr.iterations)
+                wall=wall, nodes=np.asarray(rr.nodes), tofs=np.asarray(rr.tofs), iterations=rr.iterations,
+                iterate_dv=rr.stats.get("refined_dv"), worst_violation=worst)
 
 
 def refine_table(body, res, seeds, args) -> list[str]:
@@ -133,15 +139,14 @@ def refine_table(body, res, seeds, args) -> list[str]:
     head = (f"{'variant':>22} {'seed':>4} {'EA best':>8} {'refined':>8} {'success':>7} {'excess':>7} "
             f"{'hops':>9} {'wall[s]':>7}")
     out = [f"{args.refiner} refinement of each run's best ({body.name}, {body.gravity.name} field"
+           f"{', ' + ' '.join(args.refine_set) if args.refine_set else ''}"
            f"{', checks repeated on the exact field' if args.refiner == 'ipopt' else ''}); excess over the best "
            "refined run of the variant", head, "-" * len(head)]
     for v in args.variants:
         for sd in tqdm(seeds, desc=f"{args.refiner} {v}", leave=False):
             b = res[v, sd]
             rec = b.get("refined")
-            if rec is None or rec.get("refiner") != args.refiner:
-                if args.load:
-                    raise SystemExit(f"{v} seed {sd}: no {args.refiner} refinement saved; rerun without --load")
+            if rec is None or rec.get("refiner") != args.refiner or args.refine_again:
                 b["refined"] = refine_run(body, b, args)
         dv = np.array([res[v, sd]["refined"]["dv"] for sd in seeds])
         best = dv.min()
@@ -151,7 +156,11 @@ def refine_table(body, res, seeds, args) -> list[str]:
             out.append(f"{v:>22} {sd:4d} {res[v, sd]['hb'][-1]:8.4f} {x:8.4f} {str(r['success']):>7} "
                        f"{100 * r['excess']:6.2f}% {res[v, sd]['n_hops']:>4d}->{r['hops']:<4d} {r['wall']:7.1f}")
             if not r["success"]:
+                it = r.get("iterate_dv")
                 out.append(f"{'':>27}{r['message'][:150]}")
+                if it is not None:
+                    out.append(f"{'':>27}(rejected iterate: {it:.4f} m/s, worst violation "
+                               f"{r.get('worst_violation', np.nan):.3g})")
     return out
 
 
@@ -179,11 +188,18 @@ def main(argv=None):
     ap.add_argument("--refiner", default="scp", choices=["scp", "ipopt"],
                     help="scp: refine_scp on the search body (ea+scp); ipopt: refine_ipopt as ea+refine does, with "
                          "the checks repeated on the exact field")
+    ap.add_argument("--refine-set", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="refiner settings over the defaults, flat by field name of RefineOptions / IpoptOptions / "
+                         "SCPOptions (e.g. hessian=\"'limited-memory'\" max_cone_deg=44.75); values are Python "
+                         "literals")
+    ap.add_argument("--refine-again", action="store_true",
+                    help="with --load: refine again even when the file holds this refiner's result")
     ap.add_argument("--refine-spread", type=float, default=0.01, help="largest refined excess over the best")
     ap.add_argument("--log", default=None, help="also write the table to this file")
     ap.add_argument("--save", default=None, help="write the per-run histories to this .npz")
     ap.add_argument("--load", nargs="+", default=None,
-                    help="no runs: print the table of runs saved by --save (e.g. seed ranges run in parallel)")
+                    help="no EA runs: print the table of runs saved by --save (e.g. seed ranges run in parallel); "
+                         "with --refine, runs without a saved refinement of --refiner's kind are refined")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     try:
@@ -277,7 +293,7 @@ def main(argv=None):
             lines.append(f"CLAIM {args.claim}: every run refined ({args.refiner}: {n_ok}/{len(seeds)} succeeded) and "
                          f"within {100 * args.refine_spread:g} % of the best refined (worst {100 * max(exc):.2f} %) "
                          f"-> {'MET' if met else 'NOT MET'}")
-        if args.save and not args.load:
+        if args.save:
             np.savez(args.save, runs=np.array(res, dtype=object))
     text = "\n".join(lines)
     print(text)
