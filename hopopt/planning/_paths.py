@@ -361,6 +361,27 @@ def _finish(t0, path_nodes, tofs, v0s, pbody, polish_tol, max_cone_deg, max_hop,
                         violations=violations, wall_time=time.perf_counter() - t0)
 
 
+def _limit_violations(add, i, v0, vf, n0, n1, ve, chord, *, max_cone_deg, angle_tol_deg, speed_tol, max_hop,
+                      chord_tol):
+    """The refinement's one statement of the per-hop limits on raw arrays (at its own cone normals): launch and
+    landing cones, launch speed against the escape limit ``ve`` [m/s] (None: not checked) and the chord vector
+    (None: not checked) against ``max_hop``, each beyond its tolerance band; a NaN is a violation. Calls
+    ``add(name, i, amount, unit, text)`` for each one (the NLP's last iterate and the returned path use it with
+    their own bands)."""
+    for name, v, n in (("launch_cone", v0, n0), ("landing_cone", vf, n1)):
+        ang = float(np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1))))
+        if not ang - max_cone_deg <= angle_tol_deg:
+            add(name, i, ang - max_cone_deg, "deg", f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
+    if ve is not None:
+        sp, ve = float(np.linalg.norm(v0)), float(ve)
+        if not sp - ve <= speed_tol:
+            add("escape", i, sp - ve, "m/s", f"|v0| {sp:.4g} m/s > escape speed {ve:.4g} m/s")
+    if chord is not None:
+        c = float(np.linalg.norm(chord))
+        if not c - max_hop <= chord_tol:
+            add("max_hop", i, c - max_hop, "m", f"chord {c:.6g} m > max_hop {max_hop:g} m")
+
+
 def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, max_hop, chord_hops,
                      clearance_min, arrival_tol, angle_tol_deg, stage, trajs=None, speed_tol=0.0):
     """Named violations (physical units) of a path at its returned nodes.
@@ -381,19 +402,10 @@ def _path_violations(body, P, V0, tofs, ends, normals, *, max_cone_deg, escape, 
         miss = float(np.linalg.norm(ends[i, :3] - P[i + 1]))
         if not miss <= arrival_tol:
             add("arrival", i, miss, "m", f"arrival misses node {i + 1} by {miss:.3g} m > {arrival_tol:g} m")
-        for name, v, n in (("launch_cone", V0[i], normals[i]), ("landing_cone", -ends[i, 3:], normals[i + 1])):
-            ang = float(np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1))))
-            if not ang - max_cone_deg <= angle_tol_deg:
-                add(name, i, ang - max_cone_deg, "deg",
-                    f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
-        if ve is not None:
-            sp = float(np.linalg.norm(V0[i]))
-            if not sp - float(ve[i]) <= speed_tol:
-                add("escape", i, sp - ve[i], "m/s", f"|v0| {sp:.4g} m/s > escape speed {float(ve[i]):.4g} m/s")
-        if max_hop is not None and i in chord_hops:
-            c = float(np.linalg.norm(P[i + 1] - P[i]))
-            if c > max_hop * (1 + 1e-9):
-                add("max_hop", i, c - max_hop, "m", f"chord {c:.6g} m > max_hop {max_hop:g} m")
+        _limit_violations(add, i, V0[i], -ends[i, 3:], normals[i], normals[i + 1], None if ve is None else ve[i],
+                          P[i + 1] - P[i] if max_hop is not None and i in chord_hops else None,
+                          max_cone_deg=max_cone_deg, angle_tol_deg=angle_tol_deg, speed_tol=speed_tol,
+                          max_hop=max_hop, chord_tol=1e-9 * max_hop if max_hop is not None else 0.0)
         if trajs is not None:
             h = float(arc_clearance(body, trajs[i], P[i], P[i + 1]))
             if not h > min(clearance_min, 0.0) - 1e-3:

@@ -27,6 +27,7 @@ from ._paths import (
     _escape_limits,
     _finish,
     _fixed_chord_violations,
+    _limit_violations,
     _plane_basis,
     _polish_body,
     _prepare,
@@ -346,20 +347,10 @@ def _nlp_violations(body, P, V0, Svals, Evals, Nn, M, max_cone_deg, escape, max_
         miss = float(np.linalg.norm(Ei[:3, -1] - P[i + 1]))
         if miss > tol_len:
             add("arrival", i, miss, "m", f"arrival misses node {i + 1} by {miss:.3g} m")
-        for name, v, n in (("launch_cone", V0[i], Nn[i]), ("landing_cone", -Ei[3:, -1], Nn[i + 1])):
-            ang = np.rad2deg(np.arccos(np.clip(v @ n / max(np.linalg.norm(v), 1e-300), -1, 1)))
-            if ang - max_cone_deg > tol_deg:
-                add(name, i, ang - max_cone_deg, "deg",
-                    f"{name.replace('_', ' ')} {ang:.3f} deg > {max_cone_deg:g} deg")
-        if ves is not None:
-            ve = float(ves[i])
-            sp = float(np.linalg.norm(V0[i]))
-            if sp - ve > tol_speed:
-                add("escape", i, sp - ve, "m/s", f"|v0| {sp:.4g} m/s > escape speed {ve:.4g} m/s")
-        if max_hop is not None and i in var_hops:
-            c = float(np.linalg.norm(P[i + 1] - P[i]))
-            if c - max_hop > tol_len:
-                add("max_hop", i, c - max_hop, "m", f"chord {c:.4g} m > max_hop {max_hop:g} m")
+        _limit_violations(add, i, V0[i], -Ei[3:, -1], Nn[i], Nn[i + 1], None if ves is None else ves[i],
+                          P[i + 1] - P[i] if max_hop is not None and i in var_hops else None,
+                          max_cone_deg=max_cone_deg, angle_tol_deg=tol_deg, speed_tol=tol_speed, max_hop=max_hop,
+                          chord_tol=tol_len)
         if clear_planes is not None and M > 1:
             q, nq = clear_planes
             h = np.einsum("ij,ij->i", Si[:3, 1:].T - q[i * (M - 1):(i + 1) * (M - 1)],
