@@ -937,15 +937,20 @@ class _Passes:
             # the facet pass stalled (iteration limit, infeasible): fix the nodes where it ended (on the mesh,
             # chords shortened in-facet to the bound) and re-solve the launches with a proximal term about the
             # last iterate (the Gauss-Newton Hessian has almost no curvature along the times of flight)
-            P[free] = q
-            n_short = _shorten_chords(body, P, self.facet, self.fixed, o.max_hop)
-            if not path.user_normals:
-                self.Nn[free] = local_normals(body.surface, P[free], body.normal_radius)
-            self.planes = _interior_planes(body, self.Ys, self.nlp)
-            self.fixed_stage, self.rescue_stage = True, 1
-            self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
-            rec.update(rescue="fixed", shortened=n_short)
-            return True
+            Pr = P.copy()
+            Pr[free] = q
+            n_short = _shorten_chords(body, Pr, self.facet, self.fixed, o.max_hop)
+            chords = np.linalg.norm(np.diff(Pr, axis=0), axis=1)[self.nlp.chord_hops]
+            if o.max_hop is None or not len(chords) or float(chords.max()) <= float(o.max_hop) * (1 + 1e-9):
+                P[free] = Pr[free]
+                if not path.user_normals:
+                    self.Nn[free] = local_normals(body.surface, P[free], body.normal_radius)
+                self.planes = _interior_planes(body, self.Ys, self.nlp)
+                self.fixed_stage, self.rescue_stage = True, 1
+                self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+                rec.update(rescue="fixed", shortened=n_short)
+                return True
+            rec["rescue"] = "skipped: a chord stays over max_hop with the nodes fixed"
         if not ok and o.rescue and self.fixed_stage and self.rescue_stage < 2 and len(free):
             # the fixed-node pass did not converge either: keep the times of flight of the last facet iterate and
             # solve the launches alone (a square arrival system with the cones, escape and clearance as bounds)
