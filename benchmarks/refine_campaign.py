@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 import hopopt  # noqa: E402
 from hopopt import bodies  # noqa: E402
 from hopopt.data import data_dir  # noqa: E402
-from hopopt.planning.refine import refine_ipopt  # noqa: E402
+from hopopt.planning.refine import refine_ipopt, refine_keywords  # noqa: E402
 
 BODIES = ("itokawa_like", "itokawa", "ryugu")
 RYUGU_FILE = "ryugu/SHAPE_SFM_49k_v20180804.obj"
@@ -89,7 +89,7 @@ def run_case(body, a, b, *, seed: int, max_hop: float, population: int, generati
     t1 = time.perf_counter()
     opts = dict(v0=v0, waypoint_mask=mask, max_hop=max_hop, polish=False, verify="exact")
     opts.update(refine_options or {})
-    rr = refine_ipopt(body.fast, nodes, tofs, **opts)
+    rr = refine_ipopt(body.fast, nodes, tofs, **refine_keywords(opts))
     return plan, rr, t_ea, time.perf_counter() - t1
 
 
