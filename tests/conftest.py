@@ -51,3 +51,18 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "long" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(scope="module")
+def ball():
+    """100 m sphere, point-mass field (exact for a sphere), no spin (the planning tests' body; a module may
+    define its own ``ball``)."""
+    from hopopt import bodies
+
+    return bodies.sphere(100.0, subdivisions=3).with_gravity("point_mass")
+
+
+@pytest.fixture(scope="module")
+def ends(ball):
+    """Two surface points of ``ball`` 112 deg apart on the equator: (start, goal) (3,) [m]."""
+    return ball.closest_point([100.0, 0, 0])[0], ball.closest_point([-60.0, 80.0, 0])[0]

@@ -7,24 +7,12 @@ import numpy as np
 import pytest
 
 import hopopt
-from hopopt import bodies
 from hopopt.dynamics import propagate
 from hopopt.dynamics.forces import ConstantAcceleration
 from hopopt.planning.plan import SearchOptions
 
 #: ~18 % of the 100 m ball's surface gravity (5.6e-5 m/s^2), sideways: metres of drift over a hop
 FORCE = ConstantAcceleration([0.0, 0.0, 1e-5])
-
-
-@pytest.fixture(scope="module")
-def ball():
-    """100 m sphere, point-mass field, no spin."""
-    return bodies.sphere(100.0, subdivisions=3).with_gravity("point_mass")
-
-
-@pytest.fixture(scope="module")
-def ends(ball):
-    return ball.closest_point([100.0, 0, 0])[0], ball.closest_point([-60.0, 80.0, 0])[0]
 
 
 def _lands(body, r0, v0, tof, rf, disturbance=None) -> float:

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 import hopopt
-from hopopt import bodies
 from hopopt.planning.evolution import FAIL_COST, hop_cost
 from hopopt.planning.rrt import Edge, HopOracle, steer, surface_rrt
 
@@ -25,17 +24,6 @@ FIG7_START = [-239.4, 88.88, 17.58]
 FIG7_GOAL = [281.4, -10.15, 15.31]          # 0.805 m inside the Gaskell mesh
 FIG7_WAYPOINTS = [[-64.27, -122.3, 40.22], [135.9, -40.59, 107.9]]
 CONE = math.radians(45.0)
-
-
-@pytest.fixture(scope="module")
-def ball():
-    """100 m sphere, point-mass field (exact for a sphere), no spin."""
-    return bodies.sphere(100.0, subdivisions=3).with_gravity("point_mass")
-
-
-@pytest.fixture(scope="module")
-def ends(ball):
-    return ball.closest_point([100.0, 0, 0])[0], ball.closest_point([-60.0, 80.0, 0])[0]
 
 
 def _check_plan(plan, max_hop, verify_tol=0.5):

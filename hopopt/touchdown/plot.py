@@ -70,12 +70,7 @@ def plot_settle(result, body, *, path=None, title: str | None = None, n_per_arc:
         ax2.legend(fontsize=8)
     ax2.set(xlabel="time since start [s]", ylabel="height above surface [m]",
             title=f"{result.n_contacts} contacts, status {result.status}")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, title, path)
 
 
 def plot_rest_density(mc, body, *, path=None, bins=(120, 60), title: str | None = None, zoom: bool = True):
@@ -122,6 +117,11 @@ def plot_rest_density(mc, body, *, path=None, bins=(120, 60), title: str | None 
         ax2.set(xlabel="downrange [m]", ylabel="crossrange [m]", aspect="equal",
                 title=f"rest points: {int(mc.rested.sum())} of {mc.n_samples}")
         ax2.legend(fontsize=8)
+    return _finish(fig, title, path)
+
+
+def _finish(fig, title, path):
+    """Title, layout and (when ``path`` is given) save at 120 dpi; returns ``fig``."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()
