@@ -64,6 +64,10 @@ PROX_WEIGHT = 0.1
 #: largest scaled constraint violation of such a chart pass's last iterate (1e-3 ~ a few cm of arrival)
 USABLE_VIOLATION = 1e-3
 #: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
+#: a facet pass whose nodes' local normals turn by more than this is repeated with the new normals (nodes still
+#: free in their facets) before the fixed pass, at most ``NORMAL_REPASSES`` times
+NORMAL_REPASS_DEG = 5.0
+NORMAL_REPASSES = 3
 USABLE = ("Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small", "Maximum_CpuTime_Exceeded",
           "Maximum_WallTime_Exceeded", "Restoration_Failed", "Error_In_Step_Computation")
 
@@ -772,6 +776,9 @@ class _Passes:
         self.fixed_stage = False  # the last solve: every node fixed, normals of the returned nodes
         self.rescue_stage = 0  # 1: fixed nodes after a stalled facet pass; 2: fixed nodes and times of flight
         self.tau_fix = self.V_fix = None
+        self.normal_repasses = 0  # facet passes repeated with the normals of their returned nodes
+        self.facet_state = None  # the last converged facet pass (nodes, facets, launches, tofs, arcs)
+        self.state_fixed_failed = False  # ... whose fixed pass failed
         self.outer = 0
 
     def _u2_at(self, P):
@@ -924,13 +931,33 @@ class _Passes:
             rec["move"] = float(np.linalg.norm(Cp[free] - P[free], axis=1).max())
             P[free] = Cp[free]
             self.facet[free] = f
+        if not ok and self.facet_state is not None and self._after_failed_repass(rec):
+            return True
         if ok and not self.fixed_stage and len(free) and not path.user_normals:
             # the in-facet moves change the local normals of the cones: solve once more with the nodes
-            # fixed and the normals of the returned nodes, so every constraint holds where it is checked
+            # fixed and the normals of the returned nodes, so every constraint holds where it is checked.
+            # A large turn (a node moved onto a boulder's flank) can leave that fixed pass infeasible: the facet
+            # pass is repeated first with the new normals, the nodes still free in their (handed-over) facets
+            # (and again when the fixed pass fails, _after_failed_repass)
+            # an acceptable (not optimal) facet pass can leave a chord a fraction of a millimetre over its bound:
+            # shorten it inside the facet, then the fixed pass re-solves the arrivals at the moved nodes
+            n_short = 0
+            if o.max_hop is not None and float(np.linalg.norm(np.diff(P, axis=0), axis=1).max()) > float(o.max_hop):
+                n_short = _shorten_chords(body, P, self.facet, self.fixed, o.max_hop)
+            if n_short:
+                rec["shortened"] = n_short
             N_new = local_normals(body.surface, P[free], body.normal_radius)
             turn = float(np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", N_new, self.Nn[free]), -1, 1))).max())
             rec["normal_turn_deg"] = turn
-            if turn > 1e-3:
+            self.facet_state = tuple(a.copy() for a in (P, self.facet, self.V0, self.tau, self.Ys))
+            self.state_fixed_failed = False
+            if turn > NORMAL_REPASS_DEG and self.normal_repasses < NORMAL_REPASSES:
+                self.Nn[free] = N_new
+                self.planes = _interior_planes(body, self.Ys, self.nlp)
+                self.normal_repasses += 1
+                rec["repass"] = self.normal_repasses
+                return True
+            if turn > 1e-3 or n_short:
                 self.Nn[free] = N_new
                 self.planes = _interior_planes(body, self.Ys, self.nlp)
                 self.fixed_stage = True
@@ -972,6 +999,39 @@ class _Passes:
             rec["retry"] = True
             return True
         return False
+
+    def _restore_facet_state(self):
+        """Back to the last converged facet pass: its nodes, launches and arcs, the normals at its nodes."""
+        P, free = self.P, self.free
+        P[:], self.facet[:], self.V0, self.tau, self.Ys = (a.copy() for a in self.facet_state)
+        self.Nn[free] = local_normals(self.body.surface, P[free], self.body.normal_radius)
+        self.planes = _interior_planes(self.body, self.Ys, self.nlp)
+
+    def _after_failed_repass(self, rec) -> bool:
+        """A pass after a converged facet pass failed; True when another pass follows from that facet pass.
+
+        * its fixed pass (normals of its nodes) failed: a facet pass with those normals, the nodes free again;
+        * a facet pass repeated with new normals failed: its fixed pass, unless that failed already.
+        """
+        if self.path.user_normals or self.rescue_stage:
+            return False
+        if self.fixed_stage:
+            if self.normal_repasses >= NORMAL_REPASSES:
+                return False
+            self._restore_facet_state()
+            self.state_fixed_failed = True
+            self.fixed_stage = False
+            self.normal_repasses += 1
+            rec["repass"] = f"{self.normal_repasses} (the fixed pass failed)"
+            return True
+        if self.state_fixed_failed:
+            return False
+        self._restore_facet_state()
+        self.final_ok = True
+        rec["repass"] = "failed: fixed pass from the previous facet pass"
+        self.fixed_stage = True
+        self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+        return True
 
     def _after_chart(self, rec, obj_prev, V_new, T_new, Y_new, AB, Cp, charts):
         """Project a chart pass's nodes onto the mesh (backtracking far ones), resize the trust boxes, stop test."""
