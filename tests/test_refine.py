@@ -413,3 +413,75 @@ def test_refiners_dynamics_are_the_rotating_frame_eom():
     fd = (propagate(b, r0, v0, dt + h, rtol=1e-12).final_state[3:]
           - propagate(b, r0, v0, dt - h, rtol=1e-12).final_state[3:]) / (2 * h)
     assert np.abs(af - fd).max() < 1e-6 * np.abs(af).max()
+
+
+def test_windows_refine_a_long_path_piece_by_piece(sphere):
+    """windows="first": 12 hops as two overlapping 10-hop windows with fixed ends; each window is checked, the
+    result is feasible, no worse than its seed and close to the whole-path refinement."""
+    from hopopt.planning import refine as rf
+
+    nodes, tofs = _perturbed_path(sphere, 12, seed=3)
+    max_hop = 1.15 * np.linalg.norm(np.diff(nodes, axis=0), axis=1).max()
+    whole = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                         ipopt=IpoptOptions(verify=None, windows="off"))
+    res = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                       ipopt=IpoptOptions(verify=None, windows="first"))
+    assert whole.success and res.success, (whole.message, res.message)
+    assert "windows" not in whole.stats
+    w = res.stats["windows"]
+    assert [x["hops"] for x in w] == [[0, rf.WINDOW_HOPS], [12 - rf.WINDOW_HOPS, 12]]
+    assert all(x["success"] and x["dv"] <= x["seed_dv"] for x in w)
+    assert res.total_dv < 0.97 * res.stats["seed_dv"]
+    assert res.total_dv <= 1.02 * whole.total_dv
+    assert np.array_equal(res.nodes[[0, -1]], nodes[[0, -1]])
+    assert np.linalg.norm(np.diff(res.nodes, axis=0), axis=1).max() <= max_hop
+
+
+def test_windows_auto_for_long_paths_then_the_whole_path(sphere, monkeypatch):
+    """windows="auto": a path of WINDOW_MIN_HOPS hops is refined in windows; when a window's hops stay unrefined
+    (forced here) the whole path is refined in one NLP; "off": the whole path, then the backtracking attempt."""
+    from hopopt.planning import refine as rf
+    from hopopt.planning import shooting
+
+    real = shooting.solve_passes
+    calls, fail = [], {"first_window": True, "every_window": False}
+
+    def failing_window(body, path, options=None, **kw):
+        out = real(body, path, options, **kw)
+        calls.append((len(path.tofs), kw.get("backtrack")))
+        window = len(path.tofs) < rf.WINDOW_MIN_HOPS
+        if window and (fail["every_window"] or (fail["first_window"] and len(calls) <= 2)):
+            out["final_ok"], out["status"] = False, "forced failure (test)"
+        return out
+
+    monkeypatch.setattr(shooting, "solve_passes", failing_window)
+    H = rf.WINDOW_MIN_HOPS
+    nodes, tofs = _perturbed_path(sphere, H, seed=5)
+    max_hop = 1.15 * np.linalg.norm(np.diff(nodes, axis=0), axis=1).max()
+    res = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                       ipopt=IpoptOptions(verify=None))
+    assert res.success, res.message
+    # window 1 failed (both its attempts), its halves and window 2 succeeded: every hop covered, no whole path
+    assert calls[:2] == [(rf.WINDOW_HOPS, False), (rf.WINDOW_HOPS, True)]
+    assert max(n for n, _ in calls) == rf.WINDOW_HOPS
+    w = res.stats["windows"]
+    assert [x["success"] for x in w] == [False, True, True, True]
+    assert w[1]["hops"][1] - w[1]["hops"][0] == rf.WINDOW_HOPS // 2
+    assert res.total_dv < res.stats["seed_dv"] and "16 of 16 hops covered" in res.message
+    calls.clear()
+    fail["every_window"] = True
+    whole = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                         ipopt=IpoptOptions(verify=None))
+    assert whole.success, whole.message
+    assert calls[-1] == (H, False) and max(n for n, _ in calls[:-1]) < H
+    assert not any(x["success"] for x in whole.stats["windows"])
+    assert whole.stats["first_attempt"]["status"].startswith("windows: 0 of")
+    calls.clear()
+    off = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                       ipopt=IpoptOptions(verify=None, windows="off"))
+    assert calls[0] == (H, False) and "windows" not in off.stats
+
+
+def test_windows_option_named_in_errors():
+    with pytest.raises(ValueError, match="windows"):
+        IpoptOptions(windows="always")

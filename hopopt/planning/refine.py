@@ -94,6 +94,12 @@ log = logging.getLogger(__name__)
 
 INTEGRATORS = ("stm", "rk4", "rk4_graph", "cvodes")
 HESSIANS = ("limited-memory", "gauss-newton")
+#: a path of at least this many hops is refined window by window (``IpoptOptions.windows="auto"``)
+WINDOW_MIN_HOPS = 16
+#: hops per window, and hops shared by consecutive windows (each window's end nodes stay fixed)
+WINDOW_HOPS = 10
+WINDOW_OVERLAP = 2
+WINDOW_MODES = ("auto", "first", "off")
 
 
 @dataclass(frozen=True)
@@ -142,6 +148,11 @@ class IpoptOptions:
         ``body``'s own field only.
     arrival_tol : float [m]
         Largest arrival miss of that re-propagation.
+    windows : {"auto", "first", "off"}
+        ``"stm"``: refine the path window by window (``WINDOW_HOPS`` hops, end nodes fixed, consecutive windows
+        sharing ``WINDOW_OVERLAP`` hops; a window that fails is tried again as two halves): ``"auto"`` for paths
+        of at least ``WINDOW_MIN_HOPS`` hops, then the whole path in one NLP if a hop stayed unrefined;
+        ``"first"`` for any path longer than one window, windows only; ``"off"`` never.
     """
 
     integrator: str = "stm"
@@ -158,6 +169,7 @@ class IpoptOptions:
     move_tol: float = 0.01
     verify: object = "exact"
     arrival_tol: float = 0.5
+    windows: str = "auto"
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
@@ -167,7 +179,7 @@ class IpoptOptions:
             "max_outer": _opt(V.nonnegative_int), "speed_eps": _opt(V.positive, "m/s"), "pass_rtol": V.nonnegative,
             "hessian": _with(V.choice, HESSIANS), "final_rtol": V.rtol, "method": _with(V.choice, ("RK45", "DOP853")),
             "tof_interval": _opt(V.positive, "s"), "move_tol": _with(V.nonnegative, "m"),
-            "arrival_tol": _with(V.positive, "m")})
+            "arrival_tol": _with(V.positive, "m"), "windows": _with(V.choice, WINDOW_MODES)})
 
     @classmethod
     def coerce(cls, value, name: str = "ipopt"):
@@ -282,7 +294,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, normals=None
                            pass_rtol=io.pass_rtol, hessian=io.hessian,
                            rtol=1e-8 if o.rtol is None else o.rtol, final_rtol=io.final_rtol, method=io.method,
                            tof_interval=io.tof_interval, move_tol=io.move_tol, verify=io.verify,
-                           arrival_tol=io.arrival_tol, progress=progress)
+                           arrival_tol=io.arrival_tol, progress=progress, windows=io.windows)
     from .transcription import _refine_intervals
 
     return _refine_intervals(t0, body, nodes, tofs, v0=v0, waypoint_mask=waypoint_mask, normals=normals,
@@ -296,8 +308,10 @@ refine_ipopt.__signature__ = _signature_with_deprecated(refine_ipopt, (RefineOpt
 def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_intervals, max_cone_deg, escape,
                 clearance_min, objective, ipopt_options, polish, free_tof, tof_bounds, normals, surface_tol,
                 max_outer, polish_tol, speed_eps, angle_tol_deg, max_iter, node_step, pass_rtol, hessian, rtol,
-                final_rtol, method, tof_interval, move_tol, verify, arrival_tol, progress) -> RefineResult:
+                final_rtol, method, tof_interval, move_tol, verify, arrival_tol, progress,
+                windows="auto") -> RefineResult:
     """refine_ipopt with integrator="stm" (see :mod:`hopopt.planning.shooting`)."""
+    args = dict(locals())
     from .shooting import solve_passes
 
     if hessian not in HESSIANS:
@@ -348,14 +362,26 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
                             surface_tol=surface_tol, node_step=node_step, move_tol=move_tol, pass_rtol=pass_rtol,
                             progress=progress, backtrack=backtrack)
 
-    out = attempt(False)
     first = None
-    if not out["final_ok"]:
-        # second attempt: nodes whose chart points land far off the mesh are backtracked along their charts
-        # instead of projected onto terrain the pass never saw (Figure 6 seed 3, docs/refinement.md)
-        log.info("refine_ipopt: final pass %s; second attempt with chart backtracking", out["status"])
-        first = out
-        out = attempt(True)
+    if (windows == "first" and H > WINDOW_HOPS) or (windows == "auto" and H >= WINDOW_MIN_HOPS):
+        # a long path: one stalled region fails the whole NLP (Ryugu's 30-hop pairs, docs/refinement.md). The
+        # hops are coupled only through their shared nodes, so windows of WINDOW_HOPS hops with fixed end nodes
+        # are refined one after the other (overlapping, so every free node moves in one), each with every check
+        log.info("refine_ipopt: %d hops refined in windows of %d", H, WINDOW_HOPS)
+        out = _windowed(path, args, final_rtol)
+        if not out["final_ok"] and windows == "auto":
+            log.info("refine_ipopt: %s; the whole path in one NLP", out["status"])
+            first = out
+            out = attempt(False)
+    else:
+        out = attempt(False)
+        if not out["final_ok"]:
+            # second attempt: nodes whose chart points land far off the mesh are backtracked along their charts
+            # instead of projected onto terrain the pass never saw (Figure 6 seed 3, docs/refinement.md)
+            log.info("refine_ipopt: final pass %s; second attempt with chart backtracking", out["status"])
+            first = out
+            out = attempt(True)
+    if first is not None:
         out["iterations"] += first["iterations"]
     P, V0, tau, Nn = out["nodes"], out["v0s"], out["tofs"], out["normals"]
     passes = out["passes"]
@@ -371,6 +397,9 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
              "arc_evaluations": out["arc_evaluations"], "propagations": out["propagations"],
              "gravity_evaluations": out["gravity_evaluations"],
              "iterations_per_pass": [p["iterations"] for p in passes], "attempts": 1 if first is None else 2}
+    for o_ in (first, out):
+        if o_ is not None and "windows" in o_:
+            stats["windows"] = o_["windows"]
     if first is not None:
         stats["first_attempt"] = {"status": first["status"], "iterations": first["iterations"],
                                   "passes": first["passes"]}
@@ -418,3 +447,61 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
     if not res.success:
         return _seed_result(t0, path, f"{res.message}; seed returned", stats, res.violations, out["iterations"])
     return res
+
+
+def _windowed(path, args, final_rtol) -> dict:
+    """The path refined window by window (:data:`WINDOW_HOPS` hops, end nodes fixed); solve_passes' dict.
+
+    Each window is a :func:`_refine_stm` call of its own (its nodes checked on the refinement's field); a window
+    that does not succeed keeps its hops and is tried again as two windows of half its length. The result is
+    final only when every hop was in a window that succeeded.
+    """
+    P, V0, tau = path.nodes.copy(), path.v0s.copy(), path.tofs.copy()
+    H = len(tau)
+    starts = list(range(0, H - WINDOW_HOPS + 1, WINDOW_HOPS - WINDOW_OVERLAP))
+    if starts[-1] + WINDOW_HOPS < H:
+        starts.append(H - WINDOW_HOPS)
+    queue = [(s, s + WINDOW_HOPS) for s in starts]
+    covered = np.zeros(H, bool)
+    passes, windows, iterations = [], [], 0
+    sub = {k: v for k, v in args.items() if k != "t0"}
+    sub.update(verify=None, polish=False, progress=False, windows="off")
+    sumk = ("arc_time", "arc_evaluations", "propagations", "gravity_evaluations", "build_time")
+    totals = dict.fromkeys(sumk, 0)
+    while queue:
+        s, e = queue.pop(0)
+        mask = path.fixed[s:e + 1].copy()
+        mask[[0, -1]] = True
+        r = _refine_stm(time.perf_counter(), **dict(sub, nodes=P[s:e + 1], tofs=tau[s:e], v0=V0[s:e],
+                                                    waypoint_mask=mask,
+                                                    normals=path.normals[s:e + 1] if path.user_normals else None))
+        iterations += r.iterations
+        for key in sumk:
+            totals[key] += r.stats.get(key, 0)
+        ok = bool(r.success) and bool(np.array_equal(r.nodes[[0, -1]], P[[s, e]]))
+        if ok:
+            P[s + 1:e], V0[s:e], tau[s:e] = r.nodes[1:-1], r.v0s, r.tofs
+            covered[s:e] = True
+        elif e - s > WINDOW_HOPS // 2:
+            m = (s + e) // 2  # again as two halves (a smaller NLP around the region that stalled)
+            queue[:0] = [(s, m), (m, e)]
+        k = len(windows)
+        windows.append({"hops": [s, e], "success": ok, "dv": float(r.total_dv),
+                        "seed_dv": float(r.stats.get("seed_dv", np.nan)), "iterations": int(r.iterations),
+                        "wall_time": float(r.wall_time), "message": r.message[:300]})
+        for p in r.stats.get("passes", []):
+            passes.append(dict(p, window=k))
+        log.info("refine_ipopt: window %d (hops %d-%d): %s, dv %.6g m/s (seed %.6g)", k + 1, s, e - 1,
+                 "refined" if ok else "hops kept", r.total_dv, windows[-1]["seed_dv"])
+    body = args["body"]
+    ends = np.empty((6, H))
+    for i in range(H):
+        ends[:, i] = propagate(body, P[i], V0[i], float(tau[i]), rtol=final_rtol).final_state
+    Nn = path.normals.copy() if path.user_normals else local_normals(body.surface, P, body.normal_radius)
+    n_ok = sum(w["success"] for w in windows)
+    done = bool(covered.all())
+    return {"nodes": P, "v0s": V0, "tofs": tau, "normals": Nn, "passes": passes or [{"final": True,
+            "wall_time": 0.0, "iterations": 0}], "iterations": iterations,
+            "status": f"windows: {n_ok} of {len(windows)} refined, {int(covered.sum())} of {H} hops covered",
+            "final_ok": done, "converged": done, "objective": float(np.linalg.norm(V0, axis=1).sum()),
+            **totals, "arcs": ends, "windows": windows}
