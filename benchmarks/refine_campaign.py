@@ -14,6 +14,9 @@ Usage::
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/refine_campaign.py                     # 20 pairs per body
     python benchmarks/refine_campaign.py --bodies itokawa_like --pairs 3 --need 3
+    # one body's 20 pairs over two processes: the same 40 draws (--max-draws), the second from draw 10
+    python benchmarks/refine_campaign.py --bodies ryugu --pairs 10 --max-draws 40
+    python benchmarks/refine_campaign.py --bodies ryugu --pairs 10 --max-draws 40 --first-draw 10
 """
 
 from __future__ import annotations
@@ -104,6 +107,8 @@ def main(argv=None) -> int:
     ap.add_argument("--generations", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-draws", type=int, default=None, help="pairs drawn at most per body (default 2 x pairs)")
+    ap.add_argument("--first-draw", type=int, default=0,
+                    help="start at this draw (one body's campaign over processes: pass the same --max-draws)")
     args = ap.parse_args(argv)
     from tqdm.auto import tqdm
 
@@ -124,6 +129,8 @@ def main(argv=None) -> int:
         for k, (a, b) in enumerate(cand):
             if done == args.pairs:
                 break
+            if k < args.first_draw:
+                continue
             plan, rr, te, tr = run_case(body, a, b, seed=args.seed * 1000 + k, max_hop=args.max_hop,
                                         population=args.population, generations=args.generations)
             if rr is None:
