@@ -99,6 +99,45 @@ def run(body, variant: str, seed: int, args):
 
 
 def refine_run(body, b, args) -> dict:
+    """Refine one run's best as ``plan_path`` does with ``EAOptions(refine_starts=args.refine_starts)``.
+
+    The seeds are :func:`~hopopt.planning.evolution.refine_starts` of the run's best (the saved runs hold no
+    final population, so: the best and its two re-cuts), each refined by :func:`refine_one`, and the kept one
+    is chosen by plan_path's rule (``_pick_refined``: the cheapest accepted, successes first, never above the
+    EA best). A dict of the kept outcome, with ``starts``: each seed's record.
+    """
+    if args.refine_starts == 1:
+        return refine_one(body, b, args)
+    from hopopt.planning.evolution import refine_starts
+    from hopopt.planning.plan import _pick_refined
+
+    seeds = refine_starts(HopOracle(body), b["nodes"], b["tofs"], b["v0"], max_hop=args.delta,
+                          starts=args.refine_starts)
+    outs, records = [], []
+    for st in seeds:
+        r = refine_one(body, dict(nodes=st.nodes, tofs=st.tofs, v0=st.v0), args)
+        outs.append(r)
+        records.append(dict(label=st.label, hops=len(st.tofs), seed_dv=st.search_dv, dv=r["dv"],
+                            success=r["success"], worst_violation=r["worst_violation"], message=r["message"],
+                            wall=r["wall"], chosen=False, iterate_dv=r["iterate_dv"],
+                            short_hop=_short_hop(r["nodes"])))
+    k = _pick_refined(records, float(np.linalg.norm(b["v0"], axis=1).sum()))
+    out = dict(outs[0 if k is None else k])
+    if k is None:   # plan_path keeps the EA's path
+        out.update(dv=float(np.linalg.norm(b["v0"], axis=1).sum()), success=False,
+                   message="no start accepted: " + "; ".join(f"{r['label']}: {r['message'][:80]}" for r in records))
+    out.update(starts=records, n_starts=args.refine_starts, wall=sum(r["wall"] for r in records))
+    return out
+
+
+def _short_hop(nodes) -> str:
+    """Where the shortest hop of a path is: ``"<index>:<chord m>"``."""
+    ch = np.linalg.norm(np.diff(np.asarray(nodes), axis=0), axis=1)
+    i = int(np.argmin(ch))
+    return f"{i}:{ch[i]:.1f}"
+
+
+def refine_one(body, b, args) -> dict:
     """Refine one run's best path ``b`` (a ``res`` record) as ``args.refiner`` says; a dict of the outcome.
 
     ``"scp"``: :func:`~hopopt.planning.scp.refine_scp` on the search body (``polish=False``), the study's old
@@ -138,7 +177,8 @@ def refine_table(body, res, seeds, args) -> list[str]:
     """Refine (or, from ``--load``, reuse) each run's best; the table lines. Sets ``res[v, sd]["refined"]``."""
     head = (f"{'variant':>22} {'seed':>4} {'EA best':>8} {'refined':>8} {'success':>7} {'excess':>7} "
             f"{'hops':>9} {'wall[s]':>7}")
-    out = [f"{args.refiner} refinement of each run's best ({body.name}, {body.gravity.name} field"
+    out = [f"{args.refiner} refinement of each run's best ({args.refine_starts} start(s), {body.name}, "
+           f"{body.gravity.name} field"
            f"{', ' + ' '.join(args.refine_set) if args.refine_set else ''}"
            f"{', checks repeated on the exact field' if args.refiner == 'ipopt' else ''}); excess over the best "
            "refined run of the variant", head, "-" * len(head)]
@@ -146,7 +186,8 @@ def refine_table(body, res, seeds, args) -> list[str]:
         for sd in tqdm(seeds, desc=f"{args.refiner} {v}", leave=False):
             b = res[v, sd]
             rec = b.get("refined")
-            if rec is None or rec.get("refiner") != args.refiner or args.refine_again:
+            if (rec is None or rec.get("refiner") != args.refiner or rec.get("n_starts", 1) != args.refine_starts
+                    or args.refine_again):
                 b["refined"] = refine_run(body, b, args)
         dv = np.array([res[v, sd]["refined"]["dv"] for sd in seeds])
         best = dv.min()
@@ -155,7 +196,12 @@ def refine_table(body, res, seeds, args) -> list[str]:
             r["excess"] = float(x / best - 1)
             out.append(f"{v:>22} {sd:4d} {res[v, sd]['hb'][-1]:8.4f} {x:8.4f} {str(r['success']):>7} "
                        f"{100 * r['excess']:6.2f}% {res[v, sd]['n_hops']:>4d}->{r['hops']:<4d} {r['wall']:7.1f}")
-            if not r["success"]:
+            for st in r.get("starts", []):
+                out.append(f"{'':>27}start {st['label']:<16} seed {st['seed_dv']:.4f} -> {st['dv']:.4f} "
+                           f"{'ok' if st['success'] else 'FAILED'} {st['wall']:6.1f} s, short hop "
+                           f"{st['short_hop']}{'  <- kept' if st['chosen'] else ''}"
+                           + ("" if st["success"] else f"  ({st['message'][:90]})"))
+            if not r["success"] and "starts" not in r:
                 it = r.get("iterate_dv")
                 out.append(f"{'':>27}{r['message'][:150]}")
                 if it is not None:
@@ -194,6 +240,10 @@ def main(argv=None):
                          "literals")
     ap.add_argument("--refine-again", action="store_true",
                     help="with --load: refine again even when the file holds this refiner's result")
+    ap.add_argument("--refine-starts", type=int, default=1,
+                    help="seeds refined per run, the cheapest accepted kept (plan_path's EAOptions.refine_starts): "
+                         "1 the EA best; 2 + its corridor re-cut with the short hop at the other end; 3 + at the "
+                         "same end")
     ap.add_argument("--refine-spread", type=float, default=0.01, help="largest refined excess over the best")
     ap.add_argument("--log", default=None, help="also write the table to this file")
     ap.add_argument("--save", default=None, help="write the per-run histories to this .npz")

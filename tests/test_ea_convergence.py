@@ -159,3 +159,143 @@ def test_converge_variant_reaches_the_minimum_hop_count_on_every_seed(short_leg)
     c = np.array([r.best.cost for r in conv])
     assert c.max() / c.min() - 1 < 0.02, c                 # measured 1.4 % (paper seeds: 1.5 %, one hop more)
     assert (conv[0].history_step != 1).any()                   # the 1/5 rule acted
+
+
+# ------------------------------------------------------------------ multi-start refinement (EAOptions.refine_starts)
+def _arc(ball, a, b, n=60):
+    """A dense polyline on the great circle from a to b (on the mesh)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return np.array([ball.closest_point(p)[0] for p in (1 - t) * a + t * b])
+
+
+def _solved(ev, nodes, tofs=None):
+    """An evaluated Individual on ``nodes`` (the oracle's mean transfer times unless given)."""
+    if tofs is None:
+        tofs = np.array([ev.o.tof_params(p, q)[0] for p, q in zip(nodes[:-1], nodes[1:], strict=True)])
+    ind = Individual(np.asarray(nodes, float), np.asarray(tofs, float))
+    ev.evaluate([ind])
+    return ind
+
+
+@pytest.fixture(scope="module")
+def packed_on_ball(ball, ends):
+    """A 40 m-range path on the 100 m ball packed with the short remainder hop first, its hops solved."""
+    s, g = ends
+    ev = Evolver(HopOracle(ball), s, g, max_hop=40.0, rng=np.random.default_rng(0))
+    ind = _solved(ev, ev.pack(_arc(ball, s, g), forward=False).nodes)
+    assert ind.feasible
+    return ev, ind
+
+
+def test_refine_starts_recut_the_remainder_to_the_other_end(packed_on_ball, ball):
+    """The search path first and untouched; then its corridor re-cut with the remainder hop at the other end,
+    solved, within the range, same end points, on the mesh; a re-cut that reproduces the path is dropped."""
+    from hopopt.planning.evolution import refine_starts
+
+    ev, ind = packed_on_ball
+    v0 = np.array([e.v0 for e in ind.edges])
+    ch0 = np.linalg.norm(np.diff(ind.nodes, axis=0), axis=1)
+    assert int(np.argmin(ch0)) == 0 and ch0[0] < 0.9 * 40.0           # the remainder is the first hop
+    one = refine_starts(ev.o, ind.nodes, ind.tofs, v0, max_hop=40.0, starts=1)
+    assert [st.label for st in one] == ["search"]
+    out = refine_starts(ev.o, ind.nodes, ind.tofs, v0, max_hop=40.0, starts=3)
+    assert out[0].label == "search"
+    assert np.array_equal(out[0].nodes, ind.nodes) and np.array_equal(out[0].v0, v0)
+    assert out[0].search_dv == pytest.approx(ind.total_delta_v, rel=1e-12)
+    # the same-end re-cut of a packed path is the path itself (within START_DUPLICATE): dropped
+    assert [st.label for st in out] == ["search", "repack-opposite"]
+    st = out[1]
+    ch = np.linalg.norm(np.diff(st.nodes, axis=0), axis=1)
+    assert int(np.argmin(ch)) == len(ch) - 1 and (ch[:-1] >= 0.99 * 40.0).all(), ch
+    assert (ch <= 40.0 * (1 + 1e-12)).all() and len(ch) <= len(ch0)
+    assert np.array_equal(st.nodes[0], ind.nodes[0]) and np.array_equal(st.nodes[-1], ind.nodes[-1])
+    assert np.abs(ball.signed_height(st.nodes)).max() < 1e-6
+    assert st.v0.shape == (len(ch), 3) and len(st.tofs) == len(ch)
+    assert st.search_dv == pytest.approx(np.linalg.norm(st.v0, axis=1).sum(), rel=1e-12)
+
+
+def test_refine_starts_keep_waypoints_and_take_distinct_population(packed_on_ball, ball):
+    """Two legs (an interior fixed node): each leg re-cut on its own, the waypoint kept; a population adds its
+    distinct feasible individuals only (an infeasible one and a copy of the path are skipped)."""
+    from hopopt.planning.evolution import refine_starts
+
+    ev, ind = packed_on_ball
+    s, g = ind.nodes[0], ind.nodes[-1]
+    w = ball.closest_point(0.5 * (s + g) + np.array([0.0, 0.0, 30.0]))[0]
+    legs = [ev.pack(_arc(ball, s, w), forward=False).nodes, ev.pack(_arc(ball, w, g), forward=True).nodes]
+    two = _solved(ev, np.vstack([legs[0], legs[1][1:]]))
+    fixed = np.zeros(len(two.nodes), bool)
+    k = len(legs[0]) - 1
+    fixed[k] = True
+    v0 = np.array([e.v0 for e in two.edges])
+    out = refine_starts(ev.o, two.nodes, two.tofs, v0, max_hop=40.0, starts=2, fixed=fixed)
+    assert [st.label for st in out] == ["search", "repack-opposite"]
+    st = out[1]
+    ch = np.linalg.norm(np.diff(st.nodes, axis=0), axis=1)
+    kk = int(np.flatnonzero(np.all(st.nodes == w, axis=1))[0])       # the waypoint, exactly
+    assert (ch[:kk - 1] >= 0.99 * 40.0).all() and (ch[kk + 1:] >= 0.99 * 40.0).all(), ch  # remainders at w
+    assert (ch <= 40.0 * (1 + 1e-12)).all() and np.array_equal(st.nodes[[0, -1]], two.nodes[[0, -1]])
+    # population: the path itself (dropped), an infeasible individual (skipped), a distinct feasible one
+    other = _solved(ev, Evolver(ev.o, s, g, max_hop=30.0, rng=None).pack(_arc(ball, s, g)).nodes)  # 30 m hops
+    bad = _solved(ev, Evolver(ev.o, s, g, max_hop=35.0, rng=None).pack(_arc(ball, s, g)).nodes)
+    bad.feasible = False
+    assert other.feasible
+    out = refine_starts(ev.o, ind.nodes, ind.tofs, np.array([e.v0 for e in ind.edges]), max_hop=40.0, starts=4,
+                        population=[bad, ind, other])
+    assert [st.label for st in out][:2] == ["search", "repack-opposite"]
+    assert [st.label.split("-")[0] for st in out[2:]] == ["population"]
+    assert np.array_equal(out[2].nodes, other.nodes)
+    with pytest.raises(ValueError, match="starts"):
+        refine_starts(ev.o, ind.nodes, ind.tofs, np.array([e.v0 for e in ind.edges]), max_hop=40.0, starts=0)
+
+
+def test_pick_refined_prefers_cheapest_success_and_never_exceeds_the_search_path():
+    from hopopt.planning.plan import _pick_refined
+
+    def rec(dv, ok, seed=1.0, worst=0.0):
+        return dict(label="x", dv=dv, success=ok, seed_dv=seed, worst_violation=worst, chosen=False)
+
+    r = [rec(0.95, False, worst=1e-4), rec(0.97, True), rec(0.90, False, worst=0.1), rec(0.96, True, seed=1.2)]
+    assert _pick_refined(r, 1.0) == 3 and [x["chosen"] for x in r] == [False, False, False, True]
+    # a re-cut whose refinement ends above the EA's path is never kept (its own seed was costlier still)
+    r = [rec(0.99, False, worst=0.5), rec(1.05, True, seed=1.2)]
+    assert _pick_refined(r, 1.0) is None and not any(x["chosen"] for x in r)
+    # no success: the round-off acceptance of one start, as with refine_starts=1
+    r = [rec(0.98, False, worst=1e-4), rec(np.inf, False)]
+    assert _pick_refined(r, 1.0) == 0
+
+
+def test_refine_starts_option_is_checked():
+    from hopopt.planning import EAOptions
+
+    assert EAOptions().refine_starts == 1
+    with pytest.raises(ValueError, match="EAOptions.refine_starts"):
+        EAOptions(refine_starts=0)
+
+
+def test_plan_path_refine_starts_is_no_worse_than_one_start(ball, ends):
+    """ea+refine with refine_starts=3 on the ball: the same EA, its first start is exactly the one-start
+    refinement, each start's outcome is recorded, the kept one is the cheapest success, and the plan is no
+    worse than the one-start plan nor than the EA's path; the final stage verifies it."""
+    from hopopt.planning import EAOptions, plan_path
+
+    kw = dict(max_hop=40.0, method="ea+refine", seed=4)
+    one = plan_path(ball, *ends, ea=EAOptions(population=3, generations=1), **kw)
+    multi = plan_path(ball, *ends, ea=EAOptions(population=3, generations=1, refine_starts=3), **kw)
+    assert "refine_starts" not in one.stage_results
+    assert np.array_equal(multi.history_best, one.history_best) and multi.search_dv == one.search_dv
+    recs = multi.stage_results["refine_starts"]
+    assert 2 <= len(recs) <= 3 and recs[0]["label"] == "search"
+    assert {"label", "seed_dv", "dv", "success", "message", "wall", "chosen"} <= set(recs[0])
+    assert recs[0]["dv"] == one.stage_results["refine"].total_dv
+    assert recs[0]["success"] == one.stage_results["refine"].success
+    assert sum(r["chosen"] for r in recs) == 1
+    kept = next(r for r in recs if r["chosen"])
+    assert kept["success"]
+    assert kept["dv"] == min(r["dv"] for r in recs if r["success"] and r["dv"] <= multi.search_dv)
+    assert multi.refined_dv == kept["dv"] and multi.stage_results["refine"].total_dv == kept["dv"]
+    assert one.refined_dv is not None and multi.refined_dv <= one.refined_dv
+    assert multi.refined_dv <= multi.search_dv
+    assert multi.success, multi.message
+    assert multi.total_dv <= multi.search_dv * (1 + 1e-3)
+    assert multi.legs[0][0] == 0 and multi.legs[-1][1] == multi.n_hops

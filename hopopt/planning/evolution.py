@@ -618,3 +618,134 @@ def path_cost_terms(ind: Individual, max_hop: float, cone_max: float = math.radi
     """Per-hop cost terms [m/s] of an evaluated individual (for tables and tests)."""
     return [hop_cost(e, float(np.linalg.norm(b - a)), max_hop, cone_max)[0]
             for e, a, b in zip(ind.edges, ind.nodes[:-1], ind.nodes[1:], strict=True)]
+
+
+#: refinement starts closer than this fraction of the hop range at every node are one start
+START_DUPLICATE = 0.02
+
+
+@dataclass
+class RefineStart:
+    """One seed of a multi-start refinement (:func:`refine_starts`).
+
+    Attributes
+    ----------
+    label : str
+        ``"search"`` (the path as given), ``"repack-opposite"`` / ``"repack-same"`` (its corridor re-cut by
+        :meth:`Evolver.pack` with the short remainder hop at the other / the same end of each leg as the
+        path's shortest hop), ``"population-k"`` (the k-th cheapest distinct feasible individual of the EA's
+        final population, k >= 1).
+    nodes : (n+1, 3) float [m]
+    tofs : (n,) float [s]
+    v0 : (n, 3) float [m/s]
+        Launch velocities of the hop solutions (the refiner's seed).
+    search_dv : float [m/s]
+        Sum of |v0|.
+    """
+
+    label: str
+    nodes: np.ndarray
+    tofs: np.ndarray
+    v0: np.ndarray
+    search_dv: float
+
+
+def _same_start(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    return a.shape == b.shape and bool(np.all(np.linalg.norm(a - b, axis=1) <= tol))
+
+
+def refine_starts(oracle: HopOracle, nodes, tofs, v0, *, max_hop: float, starts: int = 2, fixed=None,
+                  population=()) -> list[RefineStart]:
+    """Distinct seeds for a multi-start refinement of a search path, the path itself first.
+
+    A local refinement keeps the arrangement of the hops it is given. Paths whose hops are all at the range but
+    one short remainder hop are separate local optima by where that remainder sits (docs/ea_convergence.md), so
+    after the path itself come its corridor re-cut by the pack operator with the remainder at the other end of
+    each leg (between ``fixed`` nodes) than its shortest hop, then at the same end, then the cheapest feasible
+    individuals of ``population`` (a one-leg path's final EA population). A re-cut is solved by ``oracle``
+    (transfer times: its mean ones) and dropped when a hop does not converge or the re-cut is impossible; a seed
+    within :data:`START_DUPLICATE` ``max_hop`` of an earlier one at every node is dropped.
+
+    Parameters
+    ----------
+    oracle : HopOracle
+        The search's hop oracle (body, limits, cache).
+    nodes : (n+1, 3) float [m]
+    tofs : (n,) float [s]
+    v0 : (n, 3) float [m/s]
+    max_hop : float [m]
+        Hop range of the re-cuts.
+    starts : int
+        At most this many seeds (1: the path only).
+    fixed : (n+1,) bool, optional
+        Nodes that stay (waypoints); first and last always.
+    population : sequence of Individual
+        Evaluated individuals (``Individual.edges`` set); infeasible ones are skipped.
+
+    Returns
+    -------
+    list of RefineStart
+        Between 1 and ``starts`` seeds.
+    """
+    starts = V.positive_int(starts, "starts")
+    nodes = np.asarray(nodes, float)
+    tofs = np.asarray(tofs, float)
+    v0 = np.asarray(v0, float)
+    n = len(tofs)
+    fixed = np.zeros(n + 1, bool) if fixed is None else np.array(fixed, bool)
+    if fixed.shape != (n + 1,):
+        raise ValueError(f"fixed must have one entry per node ({n + 1}), got shape {fixed.shape}")
+    fixed[[0, -1]] = True
+    tol = START_DUPLICATE * float(max_hop)
+    out = [RefineStart("search", nodes, tofs, v0, float(np.linalg.norm(v0, axis=1).sum()))]
+
+    def add(start: RefineStart) -> None:
+        if len(out) < starts and not any(_same_start(start.nodes, s.nodes, tol) for s in out):
+            out.append(start)
+
+    cuts = np.flatnonzero(fixed)
+    chords = np.linalg.norm(np.diff(nodes, axis=0), axis=1)
+    for label, same in (("repack-opposite", False), ("repack-same", True)):
+        if len(out) >= starts:
+            break
+        legs = []
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            leg = nodes[a:b + 1]
+            short_first = int(np.argmin(chords[a:b])) < 0.5 * (b - a)
+            # pack(forward=True) leaves the remainder as the leg's last hop
+            ev = Evolver(oracle, leg[0], leg[-1], max_hop=max_hop, rng=np.random.default_rng(0))
+            ind = ev.pack(leg, forward=short_first != same) if b - a >= 2 else None
+            legs.append((ev, leg if ind is None else ind.nodes, None if ind is None else ind.tofs,
+                         tofs[a:b], v0[a:b]))
+        if all(t is None for _, _, t, _, _ in legs):
+            continue
+        inds = [Individual(lg, t, origin="child", delta=max_hop) for _, lg, t, _, _ in legs if t is not None]
+        legs[0][0].evaluate(inds)
+        it = iter(inds)
+        new_nodes, new_tofs, new_v0, ok = [nodes[:1]], [], [], True
+        for _, lg, t, t_old, v_old in legs:
+            if t is None:
+                new_tofs.append(t_old)
+                new_v0.append(v_old)
+            else:
+                ind = next(it)
+                ok &= all(e is not None and e.success for e in ind.edges)
+                if ok:
+                    new_tofs.append(ind.tofs)
+                    new_v0.append(np.array([e.v0 for e in ind.edges]))
+            new_nodes.append(lg[1:])
+        if not ok:
+            log.debug("refine_starts: %s dropped (a re-cut hop did not converge)", label)
+            continue
+        v = np.vstack(new_v0)
+        add(RefineStart(label, np.vstack(new_nodes), np.concatenate(new_tofs), v,
+                        float(np.linalg.norm(v, axis=1).sum())))
+    if len(cuts) == 2:
+        pool = sorted((p for p in population if p.feasible and p.edges is not None), key=lambda p: p.cost)
+        for k, p in enumerate(pool, 1):
+            if len(out) >= starts:
+                break
+            v = np.array([e.v0 for e in p.edges])
+            add(RefineStart(f"population-{k}", np.asarray(p.nodes, float), np.asarray(p.tofs, float), v,
+                            float(np.linalg.norm(v, axis=1).sum())))
+    return out

@@ -241,7 +241,7 @@ _CHECKS = {
     "inject": lambda v, n: V.optional(V.nonnegative_int, v, n), "delta_range": _delta_range, "evolve": _kwargs,
     "verify_body": lambda v, n: V.optional(V.body, v, n), "tol": lambda v, n: positive(v, n, "m"),
     "surface_tol": lambda v, n: V.nonnegative(v, n, "m"), "snap": V.boolean,
-    "escape": lambda v, n: V.choice(v, n, CRITERIA),
+    "escape": lambda v, n: V.choice(v, n, CRITERIA), "refine_starts": lambda v, n: V.integer(v, n, minimum=1),
 }
 
 
@@ -332,6 +332,12 @@ class EAOptions(_Checked):
         :class:`~hopopt.planning.evolution.EvolveOptions` by name (``{"variant": "converge"}``; they take
         precedence over the fields above), an ``"options"`` entry (an ``EvolveOptions``, used as it is), and
         ``callback`` / ``hop_penalty`` (:func:`~hopopt.planning.evolution.evolve_keywords` sorts them).
+    refine_starts : int
+        ``"ea+refine"`` / ``"ea+scp"``: refine up to this many seeds and keep the cheapest refined path that
+        succeeds (:func:`~hopopt.planning.evolution.refine_starts`: the EA's best, its corridor re-cut with the
+        short remainder hop at the other end, then at the same end, then the next distinct individuals of the
+        final population). 1 (default): the EA's best only. Each seed costs one refinement;
+        ``PlanResult.stage_results["refine_starts"]`` records each one's outcome (docs/ea_convergence.md).
     """
 
     population: int = 10
@@ -339,6 +345,7 @@ class EAOptions(_Checked):
     inject: int | None = None
     delta_range: tuple | None = None
     evolve: dict | None = None
+    refine_starts: int = 1
 
 
 @dataclass(frozen=True)
@@ -567,7 +574,11 @@ def _search_stage(pb: _Problem, s: _Search) -> _Path | str:
 
 
 def _refine_stage(pb: _Problem, s: _Search, path: _Path) -> tuple[_Path, float | None]:
-    """Stage 2: refine the search's path on the search body; (the path to verify, its refined Delta-v or None)."""
+    """Stage 2: refine the search's path on the search body; (the path to verify, its refined Delta-v or None).
+
+    With ``EAOptions.refine_starts`` > 1 every seed of :func:`~hopopt.planning.evolution.refine_starts` is
+    refined and the cheapest accepted result kept (:func:`_pick_refined`); never one costlier than the EA's path.
+    """
     if pb.method not in ("ea+refine", "ea+scp"):
         return path, None
     t0 = time.perf_counter()
@@ -581,18 +592,105 @@ def _refine_stage(pb: _Problem, s: _Search, path: _Path) -> tuple[_Path, float |
         opts.update(verify=None, progress=pb.progress)
     from .refine import refine_keywords
 
-    kw = refine_keywords(pb.refine or {}, "ipopt" if pb.method == "ea+refine" else "scp", defaults=opts)
-    rr = _refiner(pb.method)(s.body, path.nodes, path.tofs, **kw)
+    kind = "ipopt" if pb.method == "ea+refine" else "scp"
+    if pb.ea.refine_starts == 1:
+        kw = refine_keywords(pb.refine or {}, kind, defaults=opts)
+        rr = _refiner(pb.method)(s.body, path.nodes, path.tofs, **kw)
+        pb.timings["refine"] = time.perf_counter() - t0
+        pb.stage["refine"] = rr
+        if _accepted(rr, path.total_dv):
+            refined = replace(path, nodes=np.asarray(rr.nodes, float), tofs=np.asarray(rr.tofs, float),
+                              v0=np.asarray(rr.v0s, float))
+            return refined, float(rr.total_dv)
+        log.warning("refinement did not improve a feasible path (%s); keeping the EA's best", rr.message)
+        return path, None
+    from .evolution import refine_starts
+
+    pop = pb.stage["ea"][0].population if len(pb.stage["ea"]) == 1 else ()
+    seeds = refine_starts(s.oracle, path.nodes, path.tofs, path.v0, max_hop=s.max_hop, starts=pb.ea.refine_starts,
+                          fixed=path.fixed, population=pop)
+    results, records = [], []
+    for st in seeds:
+        t1 = time.perf_counter()
+        kw = refine_keywords(pb.refine or {}, kind, defaults={**opts, "v0": st.v0})
+        rr = _refiner(pb.method)(s.body, st.nodes, st.tofs, **kw)
+        results.append(rr)
+        records.append(_start_record(st, rr, time.perf_counter() - t1))
+    k = _pick_refined(records, path.total_dv)
     pb.timings["refine"] = time.perf_counter() - t0
-    pb.stage["refine"] = rr
-    worst = max((abs(float(v.amount)) for v in rr.violations), default=0.0)
+    pb.stage["refine_starts"] = records
+    pb.stage["refine"] = results[0 if k is None else k]
+    if k is None:
+        log.warning("no refinement of %d seeds improved a feasible path (%s); keeping the EA's best", len(seeds),
+                    "; ".join(f"{r['label']}: {r['message']}" for r in records))
+        return path, None
+    rr = results[k]
+    refined = replace(path, nodes=np.asarray(rr.nodes, float), tofs=np.asarray(rr.tofs, float),
+                      v0=np.asarray(rr.v0s, float))
+    refined.fixed, refined.legs = _recut(path, refined.nodes)
+    return refined, float(rr.total_dv)
+
+
+def _worst(rr) -> float:
+    return max((abs(float(v.amount)) for v in rr.violations), default=0.0)
+
+
+def _accepted(rr, seed_dv: float) -> bool:
+    """A refinement ``plan_path`` takes: success, or cheaper than the seed with only round-off violations."""
     # the final stage re-solves and re-checks every hop, so round-off violations of the optimiser are harmless
-    if rr.success or (np.isfinite(rr.total_dv) and rr.total_dv < path.total_dv and worst <= REFINE_ACCEPT_VIOLATION):
-        refined = replace(path, nodes=np.asarray(rr.nodes, float), tofs=np.asarray(rr.tofs, float),
-                          v0=np.asarray(rr.v0s, float))
-        return refined, float(rr.total_dv)
-    log.warning("refinement did not improve a feasible path (%s); keeping the EA's best", rr.message)
-    return path, None
+    return bool(rr.success or (np.isfinite(rr.total_dv) and rr.total_dv < seed_dv
+                               and _worst(rr) <= REFINE_ACCEPT_VIOLATION))
+
+
+def _start_record(st, rr, wall: float) -> dict:
+    """One refinement start's outcome (``PlanResult.stage_results["refine_starts"]``)."""
+    return dict(label=st.label, hops=len(st.tofs), seed_dv=st.search_dv, dv=float(rr.total_dv),
+                success=bool(rr.success), worst_violation=_worst(rr), message=rr.message, wall=wall,
+                chosen=False)
+
+
+def _pick_refined(records: list, search_dv: float) -> int | None:
+    """Index of the cheapest start to keep (its ``chosen`` set), or None.
+
+    A start counts when its refinement succeeded, or (as with one start) is below its own seed with round-off
+    violations only; and, except for the search path itself (the first record), when it is at most the search
+    path's ``search_dv``: a re-cut seed may be costlier than the EA's path, its refinement must not be.
+    Successes are preferred over round-off acceptances.
+    """
+    best = None
+    for k, r in enumerate(records):
+        ok = r["success"] or (np.isfinite(r["dv"]) and r["dv"] < r["seed_dv"]
+                              and r["worst_violation"] <= REFINE_ACCEPT_VIOLATION)
+        if not ok or not np.isfinite(r["dv"]) or (k > 0 and r["dv"] > search_dv):
+            continue
+        key = (not r["success"], r["dv"])
+        if best is None or key < best[0]:
+            best = (key, k)
+    if best is None:
+        return None
+    records[best[1]]["chosen"] = True
+    return best[1]
+
+
+def _recut(path: _Path, nodes: np.ndarray) -> tuple[list, list]:
+    """(fixed mask, legs) of a refined path whose legs may have other hop counts than ``path``'s.
+
+    The refiners keep fixed nodes where they are, so each of ``path``'s fixed nodes is found, in order, among
+    ``nodes``.
+    """
+    if len(nodes) == len(path.fixed):
+        return path.fixed, path.legs
+    idx, j = [], 0
+    for p in path.nodes[np.asarray(path.fixed)]:
+        d = np.linalg.norm(nodes[j:] - p, axis=1)
+        j += int(np.argmin(d))
+        if d.min() > 1e-6 * max(1.0, float(np.linalg.norm(p))):
+            raise RuntimeError(f"refined path lost the fixed node {p.tolist()} (nearest {d.min():.3g} m)")
+        idx.append(j)
+    fixed = [False] * len(nodes)
+    for i in idx:
+        fixed[i] = True
+    return fixed, list(zip(idx[:-1], idx[1:], strict=True))
 
 
 @dataclass
@@ -822,6 +920,7 @@ def plan_path(body, start, goal, *, waypoints=(), max_hop: float = 50.0, method:
         margins=fin.margins, success=fin.ok, message=fin.message, method=pb.method, timings=pb.timings,
         history_best=_summed(found.history_best), history_mean=_summed(found.history_mean),
         hops_solved=s.oracle.hops_solved + fin.hops_solved,
-        gravity_evaluations=s.oracle.gravity_evaluations + fin.gravity_evaluations, legs=found.legs,
+        gravity_evaluations=s.oracle.gravity_evaluations + fin.gravity_evaluations,
+        legs=(found if pb.stage.get("refine_rejected") else path).legs,
         search_dv=found.total_dv, refined_dv=refined_dv, wall_time=pb.timings["total"], search_nodes=path.nodes,
         stage_results=pb.stage)
