@@ -10,7 +10,11 @@ samples that ever survived a selection. With ``--refine`` each run's best path i
 refined (``--refiner scp``: ``ea+scp``'s SCP on the search body; ``--refiner ipopt``:
 ``ea+refine``'s Ipopt multiple shooting on the search body, checked on the exact
 field) and per run the EA best, the refined cost, success, the excess over the best
-refined run, the hop counts and the wall time are printed.
+refined run, the hop counts and the wall time are printed. ``--refine-starts K`` refines
+up to K seeds per run as ``plan_path(..., ea=EAOptions(refine_starts=K))`` does (the EA
+best and its corridor re-cut with the short remainder hop at the other / the same end)
+and keeps the cheapest accepted one; every start's outcome is printed, then where each
+kept path has its short hop and how far apart the runs' kept paths are.
 
 Variants (keyword arguments of ``evolve``):
 
@@ -40,6 +44,8 @@ Usage::
         --refiner ipopt --save out/ea-4.npz                                          # one seed, Ipopt-refined
     python benchmarks/ea_convergence.py --variants pack+adapt+packinject --refine --refiner ipopt \
         --load out/ea-0.npz out/ea-4.npz out/ea-7.npz                                # one table of saved runs
+    python benchmarks/ea_convergence.py --variants pack+adapt+packinject --refine --refiner ipopt \
+        --refine-starts 3 --load out/ea-0.npz out/ea-4.npz out/ea-7.npz              # multi-start refinement
 """
 
 from __future__ import annotations
@@ -120,7 +126,7 @@ def refine_run(body, b, args) -> dict:
         records.append(dict(label=st.label, hops=len(st.tofs), seed_dv=st.search_dv, dv=r["dv"],
                             success=r["success"], worst_violation=r["worst_violation"], message=r["message"],
                             wall=r["wall"], chosen=False, iterate_dv=r["iterate_dv"],
-                            short_hop=_short_hop(r["nodes"])))
+                            short_hop=_short_hop(r["nodes"]), nodes=r["nodes"], chart_dv=r["chart_dv"]))
     k = _pick_refined(records, float(np.linalg.norm(b["v0"], axis=1).sum()))
     out = dict(outs[0 if k is None else k])
     if k is None:   # plan_path keeps the EA's path
@@ -168,7 +174,11 @@ def refine_one(body, b, args) -> dict:
     wall = time.perf_counter() - t0
     dv = float(rr.total_dv) if np.isfinite(rr.total_dv) else np.inf
     worst = max((abs(float(x.amount)) for x in rr.violations), default=0.0)
+    # Ipopt: the lowest Delta-v of its chart passes (nodes on the local surface fits, off the mesh by up to the
+    # pass's residual) against the final on-mesh passes: how much of a refined cost the last passes add
+    chart = [p["dv"] for p in rr.stats.get("passes", []) if p.get("stage") == "chart" and "dv" in p]
     return dict(refiner=args.refiner, dv=dv, success=bool(rr.success), message=rr.message, hops=len(rr.tofs),
+                chart_dv=min(chart) if chart else np.nan,
                 wall=wall, nodes=np.asarray(rr.nodes), tofs=np.asarray(rr.tofs), iterations=rr.iterations,
                 iterate_dv=rr.stats.get("refined_dv"), worst_violation=worst)
 
@@ -198,7 +208,8 @@ def refine_table(body, res, seeds, args) -> list[str]:
                        f"{100 * r['excess']:6.2f}% {res[v, sd]['n_hops']:>4d}->{r['hops']:<4d} {r['wall']:7.1f}")
             for st in r.get("starts", []):
                 out.append(f"{'':>27}start {st['label']:<16} seed {st['seed_dv']:.4f} -> {st['dv']:.4f} "
-                           f"{'ok' if st['success'] else 'FAILED'} {st['wall']:6.1f} s, short hop "
+                           f"{'ok' if st['success'] else 'FAILED'} {st['wall']:6.1f} s (chart passes' best "
+                           f"{st.get('chart_dv', np.nan):.4f}), short hop "
                            f"{st['short_hop']}{'  <- kept' if st['chosen'] else ''}"
                            + ("" if st["success"] else f"  ({st['message'][:90]})"))
             if not r["success"] and "starts" not in r:
@@ -207,6 +218,26 @@ def refine_table(body, res, seeds, args) -> list[str]:
                 if it is not None:
                     out.append(f"{'':>27}(rejected iterate: {it:.4f} m/s, worst violation "
                                f"{r.get('worst_violation', np.nan):.3g})")
+    if len(seeds) > 1:
+        out += _agreement(res, seeds, args)
+    return out
+
+
+def _agreement(res, seeds, args) -> list[str]:
+    """Why refined runs differ: where each kept path has its short hop, and the largest node distance [m]
+    between the kept paths of two runs with the same hop count (a row per run)."""
+    out = []
+    for v in args.variants:
+        rs = [res[v, sd]["refined"] for sd in seeds]
+        out.append(f"{v}: kept paths, short hop (index:chord m), max node distance [m] to the other runs' kept paths")
+        out.append(f"{'seed':>8} {'short':>9} " + " ".join(f"{sd:>6d}" for sd in seeds))
+        for sd, a in zip(seeds, rs, strict=True):
+            dist = [np.linalg.norm(a["nodes"] - b["nodes"], axis=1).max() if a["nodes"].shape == b["nodes"].shape
+                    else np.nan for b in rs]
+            out.append(f"{sd:>8d} {_short_hop(a['nodes']):>9} " + " ".join(f"{x:6.1f}" for x in dist))
+        walls = [r["wall"] for r in rs]
+        out.append(f"refinement wall time per run: mean {np.mean(walls):.1f} s, max {np.max(walls):.1f} s "
+                   f"(load now {os.getloadavg()[0]:.1f})")
     return out
 
 
