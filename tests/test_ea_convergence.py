@@ -273,15 +273,18 @@ def test_refine_starts_option_is_checked():
         EAOptions(refine_starts=0)
 
 
-def test_plan_path_refine_starts_is_no_worse_than_one_start(ball, ends):
+@pytest.mark.parametrize("delta_range", [None, (20.0, 25.0)])
+def test_plan_path_refine_starts_is_no_worse_than_one_start(ball, ends, delta_range):
     """ea+refine with refine_starts=3 on the ball: the same EA, its first start is exactly the one-start
     refinement, each start's outcome is recorded, the kept one is the cheapest success, and the plan is no
-    worse than the one-start plan nor than the EA's path; the final stage verifies it."""
+    worse than the one-start plan nor than the EA's path; the final stage verifies it. With RRT steps of
+    20-25 m the re-cuts have fewer hops than the EA's path (their own waypoint masks, legs rebuilt)."""
     from hopopt.planning import EAOptions, plan_path
 
     kw = dict(max_hop=40.0, method="ea+refine", seed=4)
-    one = plan_path(ball, *ends, ea=EAOptions(population=3, generations=1), **kw)
-    multi = plan_path(ball, *ends, ea=EAOptions(population=3, generations=1, refine_starts=3), **kw)
+    ea = dict(population=3, generations=1, delta_range=delta_range)
+    one = plan_path(ball, *ends, ea=EAOptions(**ea), **kw)
+    multi = plan_path(ball, *ends, ea=EAOptions(**ea, refine_starts=3), **kw)
     assert "refine_starts" not in one.stage_results
     assert np.array_equal(multi.history_best, one.history_best) and multi.search_dv == one.search_dv
     recs = multi.stage_results["refine_starts"]
@@ -298,4 +301,44 @@ def test_plan_path_refine_starts_is_no_worse_than_one_start(ball, ends):
     assert multi.refined_dv <= multi.search_dv
     assert multi.success, multi.message
     assert multi.total_dv <= multi.search_dv * (1 + 1e-3)
-    assert multi.legs[0][0] == 0 and multi.legs[-1][1] == multi.n_hops
+    assert multi.legs == [(0, multi.n_hops)] and multi.n_hops == kept["hops"]
+    if delta_range is not None:
+        assert recs[0]["hops"] > min(r["hops"] for r in recs[1:]), [r["hops"] for r in recs]
+        assert multi.n_hops < one.n_hops
+
+
+def test_recut_finds_the_waypoints_of_a_refined_path_with_other_hop_counts():
+    """A kept start may have fewer hops per leg than the EA's path: the waypoint mask and legs are rebuilt from
+    the fixed nodes' positions (in order), and a path that lost a fixed node is an error, not a wrong plan."""
+    from hopopt.planning.plan import _Path, _recut
+
+    x = np.arange(7, dtype=float)[:, None] * np.array([[10.0, 0.0, 0.0]])
+    path = _Path(x, np.ones(6), np.zeros((6, 3)), [True, False, False, True, False, False, True], [(0, 3), (3, 6)])
+    assert _recut(path, x) == (path.fixed, path.legs)
+    fewer = x[[0, 1, 3, 5, 6]]                      # leg 1: 3 -> 2 hops, leg 2: 3 -> 2 hops
+    fixed, legs = _recut(path, fewer)
+    assert fixed == [True, False, True, False, True] and legs == [(0, 2), (2, 4)]
+    with pytest.raises(RuntimeError, match="lost the fixed node"):
+        _recut(path, np.vstack([x[:3], x[4:]]))
+
+
+def test_refine_starts_on_itokawa_like_no_worse_than_one_start():
+    """The generated bilobed body (no data file), a 142 m pair: three starts keep a refined path no costlier than
+    the one start's (measured 0.20703 m/s from the re-cut with the remainder moved, against 0.20715), verified."""
+    from hopopt import bodies
+    from hopopt.planning import EAOptions, plan_path
+
+    body = bodies.itokawa_like()
+    v = np.asarray(body.mesh.vertices)
+    s = body.closest_point(v[int(np.argmin(v[:, 0]))] * 0.4 + np.array([0.0, 0.0, 200.0]))[0]
+    g = body.closest_point(v[int(np.argmax(v[:, 0]))] * 0.3 + np.array([0.0, 0.0, 200.0]))[0]
+    kw = dict(max_hop=40.0, method="ea+refine", seed=1)
+    one = plan_path(body, s, g, ea=EAOptions(population=4, generations=2), **kw)
+    multi = plan_path(body, s, g, ea=EAOptions(population=4, generations=2, refine_starts=3), **kw)
+    recs = multi.stage_results["refine_starts"]
+    assert [r["label"] for r in recs][0] == "search" and len(recs) >= 2
+    assert recs[0]["dv"] == one.refined_dv
+    assert one.success and multi.success, multi.message
+    assert multi.refined_dv <= one.refined_dv <= one.search_dv
+    assert multi.refined_dv == min(r["dv"] for r in recs if r["success"])
+    assert multi.total_dv <= multi.search_dv

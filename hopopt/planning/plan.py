@@ -612,7 +612,9 @@ def _refine_stage(pb: _Problem, s: _Search, path: _Path) -> tuple[_Path, float |
     results, records = [], []
     for st in seeds:
         t1 = time.perf_counter()
-        kw = refine_keywords(pb.refine or {}, kind, defaults={**opts, "v0": st.v0})
+        # a re-cut or a population member may have other hop counts per leg: its own waypoint mask
+        mask = np.asarray(_recut(path, st.nodes)[0])
+        kw = refine_keywords(pb.refine or {}, kind, defaults={**opts, "v0": st.v0, "waypoint_mask": mask})
         rr = _refiner(pb.method)(s.body, st.nodes, st.tofs, **kw)
         results.append(rr)
         records.append(_start_record(st, rr, time.perf_counter() - t1))
