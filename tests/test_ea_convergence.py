@@ -342,3 +342,21 @@ def test_refine_starts_on_itokawa_like_no_worse_than_one_start():
     assert multi.refined_dv <= one.refined_dv <= one.search_dv
     assert multi.refined_dv == min(r["dv"] for r in recs if r["success"])
     assert multi.total_dv <= multi.search_dv
+
+
+def test_refine_starts_with_scp(ball, ends):
+    """ea+scp takes the same option: from a 13-hop EA path (RRT steps of 20-25 m) the 7-hop re-cuts refine far
+    below the one-start refinement (measured 0.298 against 0.429 m/s), and the plan keeps the cheapest success."""
+    pytest.importorskip("cvxpy")
+    from hopopt.planning import EAOptions, plan_path
+
+    kw = dict(max_hop=40.0, method="ea+scp", seed=4, refine={"max_iter": 6})
+    ea = dict(population=3, generations=1, delta_range=(20.0, 25.0))
+    one = plan_path(ball, *ends, ea=EAOptions(**ea), **kw)
+    multi = plan_path(ball, *ends, ea=EAOptions(**ea, refine_starts=3), **kw)
+    recs = multi.stage_results["refine_starts"]
+    assert recs[0]["dv"] == one.refined_dv and recs[0]["hops"] == one.n_hops
+    kept = next(r for r in recs if r["chosen"])
+    assert kept["success"] and kept["hops"] < one.n_hops
+    assert multi.success and multi.refined_dv == kept["dv"] < 0.9 * one.refined_dv
+    assert multi.total_dv <= multi.search_dv
