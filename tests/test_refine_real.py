@@ -206,9 +206,8 @@ def _campaign():
 @pytest.mark.parametrize("name, k", [("itokawa_like", 0), ("itokawa", 0), ("ryugu", 7),
                                      # failed before the stalled-facet-pass rescue (seed returned)
                                      ("itokawa_like", 3), ("itokawa_like", 11), ("itokawa", 1),
-                                     # issue 13 still open: Ryugu's 30-hop paths (pairs 0-2) return their seed
-                                     pytest.param("ryugu", 0, marks=pytest.mark.xfail(
-                                         strict=True, reason="issue 13: Ryugu pair 0 (32 hops) is not refined"))])
+                                     # 30-32 hops: failed in one NLP (seed returned) until the windows
+                                     ("ryugu", 0), ("ryugu", 2)])
 def test_campaign_pairs_refined(name, k):
     """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
     holds on the exact one and is cheaper than its EA seed."""
