@@ -22,7 +22,9 @@ Transcription (per hop i, nodes r_j, j = 0 .. H):
   linear constraints keep it in the triangle, so the chord bound is exact) and a fixed pass (nodes
   fixed there, cone normals recomputed at them) re-optimise v_i and tau_i, so the returned path starts
   and lands on mesh points and every constraint holds at the returned nodes (none is checked before
-  the projection);
+  the projection); when the facet pass turned its nodes' normals by more than ``NORMAL_REPASS_DEG``, or
+  the fixed pass fails, the facet pass is first repeated with the new normals (``NORMAL_REPASSES`` times
+  at most, back to the last converged one if a repeat fails);
 * rescue (``rescue=True``): a facet pass that stalls (iteration limit, infeasible) ends with its nodes
   fixed where it stopped (projected, chords over the bound shortened inside their facets) and a fixed
   pass with a proximal term rho |x - x_k|^2 about its last iterate (the Gauss-Newton Hessian has almost
