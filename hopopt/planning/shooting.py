@@ -65,11 +65,11 @@ BACKTRACK_STEPS = (0.5, 0.25, 0.125, 0.0625)
 PROX_WEIGHT = 0.1
 #: largest scaled constraint violation of such a chart pass's last iterate (1e-3 ~ a few cm of arrival)
 USABLE_VIOLATION = 1e-3
-#: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
 #: a facet pass whose nodes' local normals turn by more than this is repeated with the new normals (nodes still
 #: free in their facets) before the fixed pass, at most ``NORMAL_REPASSES`` times
 NORMAL_REPASS_DEG = 5.0
 NORMAL_REPASSES = 3
+#: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
 USABLE = ("Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small", "Maximum_CpuTime_Exceeded",
           "Maximum_WallTime_Exceeded", "Restoration_Failed", "Error_In_Step_Computation")
 
@@ -962,8 +962,7 @@ class _Passes:
             if turn > 1e-3 or n_short:
                 self.Nn[free] = N_new
                 self.planes = _interior_planes(body, self.Ys, self.nlp)
-                self.fixed_stage = True
-                self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+                self._fix_nodes()
                 return True
         if not ok and o.rescue and not self.fixed_stage and len(free):
             # the facet pass stalled (iteration limit, infeasible): fix the nodes where it ended (on the mesh,
@@ -978,8 +977,7 @@ class _Passes:
                 if not path.user_normals:
                     self.Nn[free] = local_normals(body.surface, P[free], body.normal_radius)
                 self.planes = _interior_planes(body, self.Ys, self.nlp)
-                self.fixed_stage, self.rescue_stage = True, 1
-                self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+                self._fix_nodes(rescue=1)
                 rec.update(rescue="fixed", shortened=n_short)
                 return True
             rec["rescue"] = "skipped: a chord stays over max_hop with the nodes fixed"
@@ -1001,6 +999,12 @@ class _Passes:
             rec["retry"] = True
             return True
         return False
+
+    def _fix_nodes(self, rescue: int = 0):
+        """The next final pass keeps every node where it is (rescue 1: with the proximal term); the launches and
+        times of flight it starts from are kept for the fixed-tof rescue."""
+        self.fixed_stage, self.rescue_stage = True, rescue
+        self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
 
     def _restore_facet_state(self):
         """Back to the last converged facet pass: its nodes, launches and arcs, the normals at its nodes."""
@@ -1029,10 +1033,8 @@ class _Passes:
         if self.state_fixed_failed:
             return False
         self._restore_facet_state()
-        self.final_ok = True
         rec["repass"] = "failed: fixed pass from the previous facet pass"
-        self.fixed_stage = True
-        self.tau_fix, self.V_fix = self.tau.copy(), self.V0.copy()
+        self._fix_nodes()
         return True
 
     def _after_chart(self, rec, obj_prev, V_new, T_new, Y_new, AB, Cp, charts):
