@@ -153,6 +153,10 @@ class IpoptOptions:
         sharing ``WINDOW_OVERLAP`` hops; a window that fails is tried again as two halves): ``"auto"`` for paths
         of at least ``WINDOW_MIN_HOPS`` hops, then the whole path in one NLP if a hop stayed unrefined;
         ``"first"`` for any path longer than one window, windows only; ``"off"`` never.
+    normal_slope_step : float
+        ``"stm"``: in the chart passes the cone normals follow the nodes to first order (slopes of the local
+        normals by central differences over this many normal radii; 0: normals constant within a pass).
+        Without it the passes optimise against the normals of the previous nodes and drift (docs/refinement.md).
     """
 
     integrator: str = "stm"
@@ -170,6 +174,7 @@ class IpoptOptions:
     verify: object = "exact"
     arrival_tol: float = 0.5
     windows: str = "auto"
+    normal_slope_step: float = 0.5
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
@@ -179,7 +184,8 @@ class IpoptOptions:
             "max_outer": _opt(V.nonnegative_int), "speed_eps": _opt(V.positive, "m/s"), "pass_rtol": V.nonnegative,
             "hessian": _with(V.choice, HESSIANS), "final_rtol": V.rtol, "method": _with(V.choice, ("RK45", "DOP853")),
             "tof_interval": _opt(V.positive, "s"), "move_tol": _with(V.nonnegative, "m"),
-            "arrival_tol": _with(V.positive, "m"), "windows": _with(V.choice, WINDOW_MODES)})
+            "arrival_tol": _with(V.positive, "m"), "windows": _with(V.choice, WINDOW_MODES),
+            "normal_slope_step": V.nonnegative})
 
     @classmethod
     def coerce(cls, value, name: str = "ipopt"):
@@ -294,7 +300,8 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, normals=None
                            pass_rtol=io.pass_rtol, hessian=io.hessian,
                            rtol=1e-8 if o.rtol is None else o.rtol, final_rtol=io.final_rtol, method=io.method,
                            tof_interval=io.tof_interval, move_tol=io.move_tol, verify=io.verify,
-                           arrival_tol=io.arrival_tol, progress=progress, windows=io.windows)
+                           arrival_tol=io.arrival_tol, progress=progress, windows=io.windows,
+                           normal_slope_step=io.normal_slope_step)
     from .transcription import _refine_intervals
 
     return _refine_intervals(t0, body, nodes, tofs, v0=v0, waypoint_mask=waypoint_mask, normals=normals,
@@ -309,7 +316,7 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
                 clearance_min, objective, ipopt_options, polish, free_tof, tof_bounds, normals, surface_tol,
                 max_outer, polish_tol, speed_eps, angle_tol_deg, max_iter, node_step, pass_rtol, hessian, rtol,
                 final_rtol, method, tof_interval, move_tol, verify, arrival_tol, progress,
-                windows="auto") -> RefineResult:
+                windows="auto", normal_slope_step=0.5) -> RefineResult:
     """refine_ipopt with integrator="stm" (see :mod:`hopopt.planning.shooting`)."""
     args = dict(locals())
     from .shooting import solve_passes
@@ -360,7 +367,7 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
                             hessian=hessian, rtol=rtol, final_rtol=final_rtol, method=method,
                             ipopt_options=ipopt_options, max_iter=max_iter, max_outer=int(max_outer),
                             surface_tol=surface_tol, node_step=node_step, move_tol=move_tol, pass_rtol=pass_rtol,
-                            progress=progress, backtrack=backtrack)
+                            progress=progress, backtrack=backtrack, normal_slope_step=normal_slope_step)
 
     first = None
     if (windows == "first" and H > WINDOW_HOPS) or (windows == "auto" and H >= WINDOW_MIN_HOPS):

@@ -380,6 +380,10 @@ class PassOptions(NLPOptions):
         Chart points far off the mesh move back along their chart (``refine_ipopt``'s second attempt).
     rescue : bool
         A stalled facet pass ends with fixed-node passes (proximal, then fixed tofs).
+    normal_slope_step : float
+        Chart passes: the cone normals change with the chart coordinates to first order, n(a, b) = n + a dn/da +
+        b dn/db (normalised), the slopes by central differences of the local normals over this many normal radii
+        (0: normals constant within a pass, as before session 7).
     """
 
     tlo: np.ndarray | None = None
@@ -396,6 +400,7 @@ class PassOptions(NLPOptions):
     final_retries: int = 2
     backtrack: bool = False
     rescue: bool = True
+    normal_slope_step: float = 0.5
 
     def nlp(self) -> NLPOptions:
         """The NLP's part of these options."""
@@ -476,7 +481,7 @@ class ShootingNLP:
         (6 per interior point), chord bound per hop, in-facet constraints (9 per node); and its named parts."""
         ca, H, K = self.ca, self.H, self.K
         n_ch = 17 * (H + 1)
-        self.np_ = n_p = n_ch + (H + 1) + 3 * (H + 1) + H + 6 * H * max(K, 1) + H + 9 * (H + 1)
+        self.np_ = n_p = n_ch + (H + 1) + 3 * (H + 1) + H + 6 * H * max(K, 1) + H + 9 * (H + 1) + 6 * (H + 1)
         p = ca.MX.sym("p", n_p)
         o = 0
         par = {}
@@ -493,15 +498,19 @@ class ShootingNLP:
         par["MH"] = p[o:o + H]
         o += H
         par["TRI"] = ca.reshape(p[o:o + 9 * (H + 1)], 9, H + 1)
+        o += 9 * (H + 1)
+        par["DN"] = ca.reshape(p[o:o + 6 * (H + 1)], 6, H + 1)
         return p, par
 
     def _nodes(self, AB, par):
         """Node positions (chart points) and the in-facet expressions of the free nodes."""
         CH, STEP, TRI = par["CH"], par["STEP"], par["TRI"]
         nodes, tri = [], []
+        self._ab = []
         for j in range(self.H + 1):
             ch = CH[:, j]
             a, b = STEP[j] * AB[0, j], STEP[j] * AB[1, j]
+            self._ab.append((a, b))
             nodes.append(chart_point(ch, a, b))
             if not self.fixed[j]:
                 for k in range(3):
@@ -529,12 +538,19 @@ class ShootingNLP:
         # arrival in units of Vs * tau_seed (its Jacobian in the scaled speeds is O(1)); 1e-6 ~ 0.1 mm here
         arr = ca.horzcat(*[(Y[:3, i] - nodes[i + 1]) / float(Vs * self.ts[i]) for i in range(H)])
         add(ca.vec(arr), 0.0, 0.0, "arrival", np.repeat(np.arange(H), 3).tolist())
+        # cone normals: the local normal at the pass's node plus its first-order change with the chart coordinates
+        DN = par["DN"]
+        nrm = []
+        for j in range(H + 1):
+            a, b = self._ab[j]
+            nj = NN[:, j] + DN[:3, j] * a + DN[3:, j] * b
+            nrm.append(nj / ca.sqrt(ca.dot(nj, nj)))
         lc, dc = [], []
         for i in range(H):
             v = V[:, i] / Vs
-            lc.append(ca.dot(v, NN[:, i]) - cth * ca.sqrt(ca.dot(v, v) + e2))
+            lc.append(ca.dot(v, nrm[i]) - cth * ca.sqrt(ca.dot(v, v) + e2))
             vf = -Y[3:6, i] / Vs
-            dc.append(ca.dot(vf, NN[:, i + 1]) - cth * ca.sqrt(ca.dot(vf, vf) + e2))
+            dc.append(ca.dot(vf, nrm[i + 1]) - cth * ca.sqrt(ca.dot(vf, vf) + e2))
         add(ca.vertcat(*lc), 0.0, ca.inf, "launch_cone", list(range(H)))
         add(ca.vertcat(*dc), 0.0, ca.inf, "landing_cone", list(range(H)))
         if o.escape:
@@ -611,8 +627,9 @@ class ShootingNLP:
                                           {"ipopt": opts, "print_time": False, "error_on_fail": False})
         return self._solver_prox
 
-    def pack_p(self, charts, steps, normals, U2, planes, max_hop, tri=None):
+    def pack_p(self, charts, steps, normals, U2, planes, max_hop, tri=None, dnormals=None):
         K = max(self.K, 1)
+        dn = np.zeros((self.H + 1, 6)) if dnormals is None else np.asarray(dnormals, float).reshape(self.H + 1, 6)
         if tri is None:
             tri = np.tile([0.0, 0.0, 1.0], (self.H + 1, 3))
         pl = np.zeros((6, self.H * K))
@@ -622,7 +639,7 @@ class ShootingNLP:
         mh = np.ones(self.H) if max_hop is None else np.broadcast_to(np.asarray(max_hop, float), (self.H,))
         return np.concatenate([np.asarray(charts).reshape(-1), np.asarray(steps, float),
                                np.asarray(normals).reshape(-1), np.asarray(U2, float), pl.T.reshape(-1), mh,
-                               np.asarray(tri, float).reshape(-1)])
+                               np.asarray(tri, float).reshape(-1), dn.reshape(-1)])
 
     def pack_x(self, V, T, AB):
         return np.concatenate([(np.asarray(V) / self.Vs).reshape(-1), np.asarray(T) / self.ts,
@@ -829,9 +846,29 @@ class _Passes:
             cur = np.linalg.norm(np.diff(P, axis=0), axis=1)
             mh = np.minimum(float(o.max_hop) * (1 - 2e-6),
                             np.maximum(float(o.max_hop) - 2.0 * self.chart_tol - self.margin, cur))
-        pv = nlp.pack_p(charts, self.steps, self.Nn, self._u2_at(P), self.planes, mh)
+        pv = nlp.pack_p(charts, self.steps, self.Nn, self._u2_at(P), self.planes, mh,
+                        dnormals=self._normal_slopes(charts))
         ab_b = np.where(self.fixed[:, None], 0.0, 1.0) * np.ones((H + 1, 2))
         return charts, pv, ab_b
+
+    def _normal_slopes(self, charts):
+        """(H+1, 6): d n / d a and d n / d b [1/m] of the local normals at the free nodes along their charts' axes.
+
+        Central differences of :func:`~hopopt.geometry.local_normals` over ``normal_slope_step`` normal radii
+        (the local normal is piecewise constant at the facet scale, so the step smooths it); zero for fixed
+        nodes, user normals and ``normal_slope_step=0``.
+        """
+        H, P, free = self.H, self.P, self.free
+        dn = np.zeros((H + 1, 6))
+        if not self.o.normal_slope_step or self.path.user_normals or not len(free):
+            return dn
+        h = float(self.o.normal_slope_step) * self.body.normal_radius
+        t1, t2 = charts[free, 3:6], charts[free, 6:9]
+        pts = np.concatenate([P[free] + h * t1, P[free] - h * t1, P[free] + h * t2, P[free] - h * t2])
+        nn = local_normals(self.body.surface, pts, self.body.normal_radius).reshape(4, len(free), 3)
+        dn[free, :3] = (nn[0] - nn[1]) / (2 * h)
+        dn[free, 3:] = (nn[2] - nn[3]) / (2 * h)
+        return dn
 
     def _solve(self, final, pv, ab_b):
         """One Ipopt solve; returns (solution or None, converged?, the pass's record)."""
