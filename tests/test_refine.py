@@ -375,6 +375,7 @@ def test_polished_hops_are_judged_by_hop_limits():
     ("RefineOptions", "polish_tol", 0.0), ("RefineOptions", "max_iter", -1), ("RefineOptions", "rtol", 0.5),
     ("RefineOptions", "escape", "yes"), ("IpoptOptions", "n_intervals", 0), ("IpoptOptions", "hessian", "bfgs"),
     ("IpoptOptions", "method", "RK4"), ("IpoptOptions", "ipopt_options", "tol=1e-9"),
+    ("IpoptOptions", "normal_slope_step", -0.5),
     ("SCPOptions", "miss_tol", -1.0), ("SCPOptions", "restore_steps", 1.5), ("SCPOptions", "solver", 3)])
 def test_bad_option_fields_are_named(cls, field, value):
     from hopopt.planning.scp import SCPOptions
@@ -485,3 +486,50 @@ def test_windows_auto_for_long_paths_then_the_whole_path(sphere, monkeypatch):
 def test_windows_option_named_in_errors():
     with pytest.raises(ValueError, match="windows"):
         IpoptOptions(windows="always")
+
+
+def test_normal_slopes_on_a_sphere():
+    """On a sphere the outward normal is r / R, so d n / d t = t / R along any tangent t. The local normal is an
+    area-weighted mean over a ball of facets (piecewise constant at the facet scale): the central differences
+    match to 30 % at the refiner's step (0.5 normal radii), 20 % at one normal radius."""
+    from hopopt.planning.shooting import normal_slopes
+
+    body = bodies.sphere(R, 5)
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(12, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    P = body.closest_point(u * R)[0]
+    n = P / np.linalg.norm(P, axis=1)[:, None]
+    t1 = np.cross(n, [0.3, 0.4, 0.866])
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    t2 = np.cross(n, t1)
+    for factor, tol in ((0.5, 0.3), (1.0, 0.2)):
+        dn = normal_slopes(body, P, t1, t2, factor * body.normal_radius)
+        assert dn.shape == (12, 6)
+        assert np.linalg.norm(dn[:, :3] * R - t1, axis=1).max() < tol
+        assert np.linalg.norm(dn[:, 3:] * R - t2, axis=1).max() < tol
+    with pytest.raises(ValueError, match="step must be > 0"):
+        normal_slopes(body, P, t1, t2, 0.0)
+
+
+@pytest.mark.parametrize("step", [0.0, 0.5])
+def test_normal_slopes_option_reaches_the_lens_tip(sphere, step):
+    """The two-hop lens tip (45 deg cones, the middle node seeded a fifth of the way along and 8 m off the great
+    circle) is reached with the cone normals constant within a pass (0) and following the nodes (0.5); with them
+    following, the first chart pass is already within 0.1 % of the optimum (constant: 1.8 % above it)."""
+    nodes, radial, phi = vertex_pair(sphere, 80.0)
+    u0, u1 = radial
+    ax = np.cross(u0, u1)
+    ax /= np.linalg.norm(ax)
+    mid = sphere.closest_point((u0 * np.cos(0.2 * phi) + np.cross(ax, u0) * np.sin(0.2 * phi)) * R + 8 * ax)[0]
+    res = refine_ipopt(sphere, np.stack([nodes[0], mid, nodes[1]]), [2000.0, 2500.0],
+                       max_hop=2 * R * np.sin(0.375 * phi), options=RefineOptions(polish=False),
+                       ipopt=IpoptOptions(normal_slope_step=step))
+    assert res.success, res.message
+    charts = [p["dv"] for p in res.stats["passes"] if p["stage"] == "chart"]
+    first = charts[0] / res.total_dv - 1
+    assert abs(first) < 1e-3 if step else first > 1e-2
+    # both end at the closed-form optimum (one hop at the chord bound, 45 deg cones active; the mesh nodes sit up
+    # to 1e-4 R below the sphere): the normals only steer the passes
+    ref = v_cone45(sphere.gm, 0.75 * phi) + v_cone45(sphere.gm, 0.25 * phi)
+    assert res.total_dv == pytest.approx(ref, rel=5e-4)

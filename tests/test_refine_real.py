@@ -178,6 +178,53 @@ def test_figure6_ea_refine_on_gaskell_itokawa(itokawa_full, seed):
     assert plan.total_dv <= scp.total_dv * 1.005, (plan.total_dv, scp.total_dv)
 
 
+#: Figure 6, EA run converge_inject seed 0 (30 generations, docs/ea_convergence.md): its best, as refine_starts'
+#: "search" start hands it to the refinement (launches of the search's hop solves, 0.54068 m/s)
+FIG6_EA0_NODES = [
+    [-144.00138078283217, 53.20975258843883, 84.67447600259247],
+    [-135.15609259074859, 54.93210145957253, 88.15090034766331],
+    [-90.46119542673556, 40.91696933897093, 105.6289735079789],
+    [-42.76058308029255, 29.879910568781437, 115.62309601115149],
+    [5.966248597665356, 19.733944345041113, 119.77002125421426],
+    [55.23041700330496, 13.276590604469723, 114.41387073134105],
+    [100.10399785827845, -8.612854449505061, 114.4905505815536],
+    [144.86861463638667, -29.695156709510005, 108.26138613265046],
+    [182.98467834122187, -36.39619304629868, 76.67310960609467],
+    [222.49484907628116, -49.88479426123147, 49.25041828703914]]
+FIG6_EA0_TOFS = [617.6049426315484, 1412.5818310795835, 1494.6609949382944, 1458.2275603588541, 1400.1810571757915,
+                 1188.3459346184857, 2264.5392902354465, 1776.4722898491825, 1398.6032399496025]
+FIG6_EA0_V0 = [
+    [0.0035158877363679667, 0.010272125393027567, 0.026461106762254324],
+    [0.014186479999574187, 0.009785195330610397, 0.05758060212789723],
+    [0.020887858333478688, 0.011398060817870521, 0.058158931279058954],
+    [0.030587804380432446, 0.010642791794339725, 0.05535127560670473],
+    [0.04002972550687824, 0.011064104050218598, 0.046838378133608013],
+    [0.04921714680715012, -0.007038736950683756, 0.04279807784617104],
+    [0.04445831218211076, -0.0020974262685165886, 0.06213053455721809],
+    [0.05041355134397819, -0.00633596899577011, 0.029412274099643795],
+    [0.057614897108684435, -0.017727180995654127, 0.013017754192827406]]
+
+
+@pytest.mark.slow
+def test_on_mesh_passes_keep_what_the_chart_passes_found(itokawa_full):
+    """The final (on-mesh) passes end within 0.5 % of the chart passes' best on a Figure 6 EA path, and within 1 %
+    of the cheapest refined Figure 6 path measured (0.5197 m/s, docs/ea_convergence.md). With the cone normals
+    constant within a pass (before normal_slope_step) this path refined to 0.5289 m/s, 1.3 % above its chart
+    passes' 0.5221: the passes optimised against the normals of the previous nodes."""
+    nodes = np.array(FIG6_EA0_NODES)
+    mask = np.zeros(len(nodes), bool)
+    mask[[0, -1]] = True
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rr = refine_ipopt(itokawa_full.fast, nodes, FIG6_EA0_TOFS, v0=np.array(FIG6_EA0_V0), waypoint_mask=mask,
+                          max_hop=50.0 * (1 - 1e-5), polish=False, verify="exact")
+    assert rr.success, rr.message
+    chart_best = min(p["dv"] for p in rr.stats["passes"] if p["stage"] == "chart")
+    assert rr.total_dv <= 1.005 * chart_best, (rr.total_dv, chart_best)
+    assert rr.total_dv <= 1.01 * 0.5197
+    assert rr.violations == []
+
+
 @pytest.mark.slow
 @pytest.mark.long
 def test_figure7_right_waypoints_refined(itokawa_full):

@@ -729,6 +729,36 @@ def _shorten_chords(body, P, facet, fixed, max_hop, rel=4e-6):
     return n_moves
 
 
+def normal_slopes(body, points, t1, t2, step):
+    """Slopes of the local cone normals along two tangent directions, by central differences.
+
+    Parameters
+    ----------
+    body : Body
+        Mesh and ``normal_radius`` of :func:`~hopopt.geometry.local_normals`.
+    points : (n, 3) float [m]
+        Points on the mesh.
+    t1, t2 : (n, 3) float
+        Unit tangent directions at the points.
+    step : float [m]
+        Half-width of the differences. The local normal is piecewise constant at the facet scale, so a step of
+        a fraction of the normal radius gives the slope of the terrain rather than of one facet.
+
+    Returns
+    -------
+    (n, 6) float [1/m]
+        d n / d t1 (columns 0-2) and d n / d t2 (columns 3-5).
+    """
+    P = np.asarray(points, float).reshape(-1, 3)
+    t1, t2 = np.asarray(t1, float).reshape(-1, 3), np.asarray(t2, float).reshape(-1, 3)
+    h = float(step)
+    if not h > 0:
+        raise ValueError(f"step must be > 0 [m], got {step!r}")
+    pts = np.concatenate([P + h * t1, P - h * t1, P + h * t2, P - h * t2])
+    nn = local_normals(body.surface, pts, body.normal_radius).reshape(4, len(P), 3)
+    return np.hstack([(nn[0] - nn[1]) / (2 * h), (nn[2] - nn[3]) / (2 * h)])
+
+
 def solve_passes(body, path, options: PassOptions | None = None, **keywords):
     """Chart passes, then the final pass with every free node inside its facet. Returns a dict.
 
@@ -852,22 +882,14 @@ class _Passes:
         return charts, pv, ab_b
 
     def _normal_slopes(self, charts):
-        """(H+1, 6): d n / d a and d n / d b [1/m] of the local normals at the free nodes along their charts' axes.
-
-        Central differences of :func:`~hopopt.geometry.local_normals` over ``normal_slope_step`` normal radii
-        (the local normal is piecewise constant at the facet scale, so the step smooths it); zero for fixed
-        nodes, user normals and ``normal_slope_step=0``.
-        """
-        H, P, free = self.H, self.P, self.free
-        dn = np.zeros((H + 1, 6))
+        """(H+1, 6) slopes of the cone normals of a chart pass (:func:`normal_slopes`; zero for fixed nodes, user
+        normals and ``normal_slope_step=0``)."""
+        dn = np.zeros((self.H + 1, 6))
+        free = self.free
         if not self.o.normal_slope_step or self.path.user_normals or not len(free):
             return dn
-        h = float(self.o.normal_slope_step) * self.body.normal_radius
-        t1, t2 = charts[free, 3:6], charts[free, 6:9]
-        pts = np.concatenate([P[free] + h * t1, P[free] - h * t1, P[free] + h * t2, P[free] - h * t2])
-        nn = local_normals(self.body.surface, pts, self.body.normal_radius).reshape(4, len(free), 3)
-        dn[free, :3] = (nn[0] - nn[1]) / (2 * h)
-        dn[free, 3:] = (nn[2] - nn[3]) / (2 * h)
+        dn[free] = normal_slopes(self.body, self.P[free], charts[free, 3:6], charts[free, 6:9],
+                                 float(self.o.normal_slope_step) * self.body.normal_radius)
         return dn
 
     def _solve(self, final, pv, ab_b):
