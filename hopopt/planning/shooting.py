@@ -31,7 +31,9 @@ Transcription (per hop i, nodes r_j, j = 0 .. H):
   no curvature along the times of flight, so without it Ipopt wanders along them); if that fails too,
   the times of flight are fixed at the facet iterate's and only the launches are solved;
 * constraints: arrival r_i(tau_i) = r_{i+1}; launch cone v.n_i >= cos(theta) sqrt(|v|^2 + eps^2),
-  same for -v_f at n_{i+1} (smooth second-order-cone form, normals fixed per pass); escape
+  same for -v_f at n_{i+1} (smooth second-order-cone form; in the chart passes n_j follows its node to
+  first order, n_j + a dn/da + b dn/db normalised, the slopes by central differences of the local normals
+  (:func:`normal_slopes`, ``normal_slope_step``), in the facet and fixed passes it is fixed); escape
   |v|^2 <= 2 U(p_i) (U at the pass's node); chord |r_{i+1} - r_i| <= max_hop - 2 chart_tol in the
   chart passes, max_hop (1 - 2e-6) in the facet pass;
   clearance of the interior interval ends above the plane of their closest facet (planes from the
@@ -828,6 +830,8 @@ class _Passes:
         self.normal_repasses = 0  # facet passes repeated with the normals of their returned nodes
         self.facet_state = None  # the last converged facet pass (nodes, facets, launches, tofs, arcs)
         self.state_fixed_failed = False  # ... whose fixed pass failed
+        self.slopes_used = False  # the current chart pass models the normals' change with the nodes
+        self.slopes_skip = False  # ... the next one does not (the retry of a pass that failed with it)
         self.outer = 0
 
     def _u2_at(self, P):
@@ -886,8 +890,11 @@ class _Passes:
         normals and ``normal_slope_step=0``)."""
         dn = np.zeros((self.H + 1, 6))
         free = self.free
-        if not self.o.normal_slope_step or self.path.user_normals or not len(free):
+        self.slopes_used = False
+        skip, self.slopes_skip = self.slopes_skip, False
+        if not self.o.normal_slope_step or skip or self.path.user_normals or not len(free):
             return dn
+        self.slopes_used = True
         dn[free] = normal_slopes(self.body, self.P[free], charts[free, 3:6], charts[free, 6:9],
                                  float(self.o.normal_slope_step) * self.body.normal_radius)
         return dn
@@ -955,6 +962,15 @@ class _Passes:
             sol, ok, rec = self._solve(final, pv, ab_b)
             if self.bar is not None:
                 self.bar.update(1)
+            if not final and not ok and self.slopes_used:
+                # the pass failed with the normals' first-order model (extrapolated over a large trust box it can
+                # tilt a far node's cone out of reach): this pass again with the normals constant, as without it
+                self.slopes_skip = True
+                self.max_outer += 1
+                rec["retry"] = "constant normals"
+                log.info("refine pass %d: %s with the normals' slopes; again with constant normals",
+                         self.outer - 1, rec["status"])
+                continue
             if sol is None:
                 if final:
                     break
