@@ -526,7 +526,7 @@ def test_normal_slopes_option_reaches_the_lens_tip(sphere, step):
                        max_hop=2 * R * np.sin(0.375 * phi), options=RefineOptions(polish=False),
                        ipopt=IpoptOptions(normal_slope_step=step))
     assert res.success, res.message
-    charts = [p["dv"] for p in res.stats["passes"] if p["stage"] == "chart"]
+    charts = [p["dv"] for p in res.stats["passes"] if p["stage"] == "chart" and "dv" in p]
     first = charts[0] / res.total_dv - 1
     assert abs(first) < 1e-3 if step else first > 1e-2
     # both end at the closed-form optimum (one hop at the chord bound, 45 deg cones active; the mesh nodes sit up
