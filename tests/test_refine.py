@@ -533,3 +533,35 @@ def test_normal_slopes_option_reaches_the_lens_tip(sphere, step):
     # to 1e-4 R below the sphere): the normals only steer the passes
     ref = v_cone45(sphere.gm, 0.75 * phi) + v_cone45(sphere.gm, 0.25 * phi)
     assert res.total_dv == pytest.approx(ref, rel=5e-4)
+
+
+def test_third_attempt_with_constant_normals(sphere, monkeypatch):
+    """Two failed attempts with the normals' slopes (plain, then backtracking; forced here) are followed by a
+    third with the cone normals constant within each pass, whose result is returned; with normal_slope_step=0
+    there is no third attempt (it would repeat the first)."""
+    from hopopt.planning import shooting
+
+    real = shooting.solve_passes
+    calls = []
+
+    def failing_with_slopes(body, path, options=None, **kw):
+        out = real(body, path, options, **kw)
+        calls.append((kw.get("backtrack"), kw.get("normal_slope_step")))
+        if kw.get("normal_slope_step"):
+            out["final_ok"], out["status"] = False, "forced failure (test)"
+        return out
+
+    monkeypatch.setattr(shooting, "solve_passes", failing_with_slopes)
+    nodes, tofs = _perturbed_path(sphere, 3, seed=2)
+    max_hop = 1.15 * np.linalg.norm(np.diff(nodes, axis=0), axis=1).max()
+    res = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                       ipopt=IpoptOptions(verify=None))
+    assert calls == [(False, 0.5), (True, 0.5), (False, 0.0)]
+    assert res.success, res.message
+    assert res.stats["attempts"] == 3 and [a["status"] for a in res.stats["earlier_attempts"]] == [
+        "forced failure (test)"] * 2
+    calls.clear()
+    res0 = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                        ipopt=IpoptOptions(verify=None, normal_slope_step=0.0))
+    assert calls == [(False, 0.0)] and res0.stats["attempts"] == 1
+    assert res0.total_dv == res.total_dv  # the third attempt is the refinement without slopes

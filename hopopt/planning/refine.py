@@ -316,8 +316,9 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
                 clearance_min, objective, ipopt_options, polish, free_tof, tof_bounds, normals, surface_tol,
                 max_outer, polish_tol, speed_eps, angle_tol_deg, max_iter, node_step, pass_rtol, hessian, rtol,
                 final_rtol, method, tof_interval, move_tol, verify, arrival_tol, progress,
-                windows="auto", normal_slope_step=0.5) -> RefineResult:
-    """refine_ipopt with integrator="stm" (see :mod:`hopopt.planning.shooting`)."""
+                windows="auto", normal_slope_step=0.5, slopes_retry=True) -> RefineResult:
+    """refine_ipopt with integrator="stm" (see :mod:`hopopt.planning.shooting`); ``slopes_retry``: a third
+    attempt with constant cone normals after two failed ones (off inside windows, which halve a failed window)."""
     args = dict(locals())
     from .shooting import solve_passes
 
@@ -361,15 +362,16 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
                 pre.append(Violation("max_hop", i, c - max_hop, "m",
                                      f"hop {i}: fixed nodes {i} and {i + 1} are {c:.4g} m apart > max_hop "
                                      f"{max_hop:g} m", "input"))
-    def attempt(backtrack):
+    def attempt(backtrack, slopes=None):
         return solve_passes(body, path, max_cone_deg=max_cone_deg, escape=escape, max_hop=max_hop,
                             clearance_min=clearance_min, objective=objective, eps=eps, tlo=tlo, thi=thi, m=m,
                             hessian=hessian, rtol=rtol, final_rtol=final_rtol, method=method,
                             ipopt_options=ipopt_options, max_iter=max_iter, max_outer=int(max_outer),
                             surface_tol=surface_tol, node_step=node_step, move_tol=move_tol, pass_rtol=pass_rtol,
-                            progress=progress, backtrack=backtrack, normal_slope_step=normal_slope_step)
+                            progress=progress, backtrack=backtrack,
+                            normal_slope_step=normal_slope_step if slopes is None else slopes)
 
-    first = None
+    tried = []  # attempts whose final pass failed, in order
     if (windows == "first" and H > WINDOW_HOPS) or (windows == "auto" and H >= WINDOW_MIN_HOPS):
         # a long path: one stalled region fails the whole NLP (Ryugu's 30-hop pairs, docs/refinement.md). The
         # hops are coupled only through their shared nodes, so windows of WINDOW_HOPS hops with fixed end nodes
@@ -378,7 +380,7 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
         out = _windowed(path, args, final_rtol)
         if not out["final_ok"] and windows == "auto":
             log.info("refine_ipopt: %s; the whole path in one NLP", out["status"])
-            first = out
+            tried.append(out)
             out = attempt(False)
     else:
         out = attempt(False)
@@ -386,10 +388,18 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
             # second attempt: nodes whose chart points land far off the mesh are backtracked along their charts
             # instead of projected onto terrain the pass never saw (Figure 6 seed 3, docs/refinement.md)
             log.info("refine_ipopt: final pass %s; second attempt with chart backtracking", out["status"])
-            first = out
+            tried.append(out)
             out = attempt(True)
-    if first is not None:
-        out["iterations"] += first["iterations"]
+        if not out["final_ok"] and slopes_retry and normal_slope_step and not path.user_normals:
+            # third: the cone normals constant within each pass, as before normal_slope_step (the slopes steer
+            # the passes elsewhere, and on a path at the edge of feasibility that can end in a stalled final
+            # pass where the constant normals' passes did not: itokawa_like campaign pair 3, docs/refinement.md)
+            log.info("refine_ipopt: final pass %s; third attempt with constant cone normals", out["status"])
+            tried.append(out)
+            out = attempt(False, 0.0)
+    first = tried[0] if tried else None
+    for t in tried:
+        out["iterations"] += t["iterations"]
     P, V0, tau, Nn = out["nodes"], out["v0s"], out["tofs"], out["normals"]
     passes = out["passes"]
     solver_time = float(sum(p["wall_time"] for p in passes))
@@ -403,14 +413,16 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
              "converged": out["converged"], "build_time": out["build_time"], "arc_time": out["arc_time"],
              "arc_evaluations": out["arc_evaluations"], "propagations": out["propagations"],
              "gravity_evaluations": out["gravity_evaluations"],
-             "iterations_per_pass": [p["iterations"] for p in passes], "attempts": 1 if first is None else 2}
-    for o_ in (first, out):
-        if o_ is not None and "windows" in o_:
+             "iterations_per_pass": [p["iterations"] for p in passes], "attempts": 1 + len(tried)}
+    for o_ in (*tried, out):
+        if "windows" in o_:
             stats["windows"] = o_["windows"]
     if first is not None:
         stats["first_attempt"] = {"status": first["status"], "iterations": first["iterations"],
                                   "passes": first["passes"]}
-        stats["solver_time"] += float(sum(p["wall_time"] for p in first["passes"]))
+        stats["earlier_attempts"] = [{"status": t["status"], "iterations": t["iterations"]} for t in tried]
+    for t in tried:
+        stats["solver_time"] += float(sum(p["wall_time"] for p in t["passes"]))
     # checks at the returned nodes: the NLP's own field, then (verify) a re-propagation on the exact one
     Ys = out["arcs"]
     viol = list(pre)
@@ -472,7 +484,7 @@ def _windowed(path, args, final_rtol) -> dict:
     covered = np.zeros(H, bool)
     passes, windows, iterations = [], [], 0
     sub = {k: v for k, v in args.items() if k != "t0"}
-    sub.update(verify=None, polish=False, progress=False, windows="off")
+    sub.update(verify=None, polish=False, progress=False, windows="off", slopes_retry=False)
     sumk = ("arc_time", "arc_evaluations", "propagations", "gravity_evaluations", "build_time")
     totals = dict.fromkeys(sumk, 0)
     while queue:
