@@ -565,3 +565,30 @@ def test_third_attempt_with_constant_normals(sphere, monkeypatch):
                         ipopt=IpoptOptions(verify=None, normal_slope_step=0.0))
     assert calls == [(False, 0.0)] and res0.stats["attempts"] == 1
     assert res0.total_dv == res.total_dv  # the third attempt is the refinement without slopes
+
+
+def test_failed_chart_pass_with_slopes_is_retried(sphere, monkeypatch):
+    """A chart pass that fails while it models the normals' slopes (forced here) is solved again with constant
+    normals, and the next chart pass models them again; the refinement then ends as usual."""
+    from hopopt.planning import shooting
+
+    real = shooting._Passes._solve
+    seen = []
+
+    def solve(self, final, pv, ab_b):
+        sol, ok, rec = real(self, final, pv, ab_b)
+        seen.append((final, self.slopes_used))
+        if not final and self.slopes_used and len(seen) == 1:
+            ok, rec["status"] = False, "forced failure (test)"
+        return sol, ok, rec
+
+    monkeypatch.setattr(shooting._Passes, "_solve", solve)
+    nodes, tofs = _perturbed_path(sphere, 3, seed=2)
+    max_hop = 1.15 * np.linalg.norm(np.diff(nodes, axis=0), axis=1).max()
+    res = refine_ipopt(sphere, nodes, tofs, max_hop=max_hop, options=RefineOptions(polish=False),
+                       ipopt=IpoptOptions(verify=None))
+    assert res.success, res.message
+    p = res.stats["passes"]
+    assert p[0]["retry"] == "constant normals" and p[0]["status"] == "forced failure (test)"
+    assert seen[:3] == [(False, True), (False, False), (False, True)]  # slopes, the retry without, slopes again
+    assert p[1]["stage"] == "chart" and "retry" not in p[1]
