@@ -460,9 +460,9 @@ class ShootingNLP:
         self.Vs, self.ts = float(Vs), np.asarray(tof_scale, float)
         x, V, T, AB = self._variables()
         p, par = self._parameters()
-        nodes, tri = self._nodes(AB, par)
+        nodes, tri, ab = self._nodes(AB, par)
         Y = self.F(ca.vertcat(ca.horzcat(*nodes[:-1]), V, T))
-        g = self._constraints(V, Y, nodes, tri, par)
+        g = self._constraints(V, Y, nodes, tri, ab, par)
         self._solvers(x, p, self._objective(V), g)
         self.nodes_fn = ca.Function("nodes", [x, p], [ca.horzcat(*nodes)])
         self.Y_fn = ca.Function("arcs", [x, p], [Y])
@@ -505,21 +505,20 @@ class ShootingNLP:
         return p, par
 
     def _nodes(self, AB, par):
-        """Node positions (chart points) and the in-facet expressions of the free nodes."""
+        """Node positions (chart points), the in-facet expressions of the free nodes, chart coordinates [m]."""
         CH, STEP, TRI = par["CH"], par["STEP"], par["TRI"]
-        nodes, tri = [], []
-        self._ab = []
+        nodes, tri, ab = [], [], []
         for j in range(self.H + 1):
             ch = CH[:, j]
             a, b = STEP[j] * AB[0, j], STEP[j] * AB[1, j]
-            self._ab.append((a, b))
+            ab.append((a, b))
             nodes.append(chart_point(ch, a, b))
             if not self.fixed[j]:
                 for k in range(3):
                     tri.append(TRI[3 * k, j] * a + TRI[3 * k + 1, j] * b - TRI[3 * k + 2, j])
-        return nodes, tri
+        return nodes, tri, ab
 
-    def _constraints(self, V, Y, nodes, tri, par):
+    def _constraints(self, V, Y, nodes, tri, ab, par):
         """g with its bounds, names and hops (self.lbg, ubg, g_names, g_hops, chord_hops, clear_idx)."""
         ca, H, K, Vs, o = self.ca, self.H, self.K, self.Vs, self.options
         NN, U2, PL, MH = par["NN"], par["U2"], par["PL"], par["MH"]
@@ -544,7 +543,7 @@ class ShootingNLP:
         DN = par["DN"]
         nrm = []
         for j in range(H + 1):
-            a, b = self._ab[j]
+            a, b = ab[j]
             nj = NN[:, j] + DN[:3, j] * a + DN[3:, j] * b
             nrm.append(nj / ca.sqrt(ca.dot(nj, nj)))
         lc, dc = [], []
