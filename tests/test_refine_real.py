@@ -108,18 +108,24 @@ def test_stats_and_hessian_options():
     j = int(np.argmin(abs(np.degrees(ang) - 40.0)))
     t = np.tan(ang[j] / 2)
     ref = math.sqrt(sphere.gm / 100.0 * 2 * t / (1 + t))
-    for hess in ("gauss-newton", "limited-memory"):
-        res = refine_ipopt(sphere, V[[0, j]], [3000.0], normals=u[[0, j]], polish=False, verify=sphere, hessian=hess)
+    for hess, final in (("gauss-newton", "limited-memory"), ("limited-memory", "limited-memory"),
+                        ("gauss-newton", "gauss-newton"), ("limited-memory", "gauss-newton")):
+        res = refine_ipopt(sphere, V[[0, j]], [3000.0], normals=u[[0, j]], polish=False, verify=sphere, hessian=hess,
+                           final_hessian=final)
         assert res.success, res.message
         assert res.total_dv == pytest.approx(ref, rel=1e-6)
         st = res.stats
-        assert st["hessian"] == hess and st["returned"] == "refined"
+        assert (st["hessian"], st["final_hessian"], st["returned"]) == (hess, final, "refined")
+        assert f"Ipopt ({hess}, final {final})" in res.message
         assert st["propagations"] > 0 and st["gravity_evaluations"] > 0 and st["arc_time"] > 0
         for p in st["passes"]:
             assert {"status", "iterations", "wall_time", "n_jac_g", "gravity_evaluations"} <= set(p)
-        assert (st["passes"][-1]["n_hess"] > 0) == (hess == "gauss-newton")
-    with pytest.raises(ValueError, match="hessian"):
-        refine_ipopt(sphere, V[[0, j]], [3000.0], hessian="bfgs")
+            # exact (Gauss-Newton) Hessian evaluations only where that pass uses it
+            assert (p["n_hess"] > 0) == ((final if p["final"] else hess) == "gauss-newton"), (hess, final, p)
+        assert any(not p["final"] for p in st["passes"]) and st["passes"][-1]["final"]
+    for bad in ({"hessian": "bfgs"}, {"final_hessian": "bfgs"}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            refine_ipopt(sphere, V[[0, j]], [3000.0], **bad)
 
 
 # ---------------------------------------------------------------------------------------- real bodies
@@ -154,6 +160,10 @@ def test_figure6_ea_refine_on_gaskell_itokawa_ci(itokawa_full):
     rr = _check_refined_plan(plan, itokawa_full, 50.0)
     assert rr.total_dv < plan.search_dv  # it refined something (the EA's best is not optimal)
     assert plan.refined_dv <= plan.stage_results["ea"][0].best.total_delta_v + 1e-9  # <= the EA's best
+    # the final passes (L-BFGS) do not cycle: 279 + 74 iterations for facet + fixed with the Gauss-Newton
+    # Hessian (session 7), 30 + 12 with L-BFGS (session 8)
+    final_it = sum(p["iterations"] for p in rr.stats["passes"] if p["final"])
+    assert final_it <= 120, [(p["stage"], p["iterations"]) for p in rr.stats["passes"]]
 
 
 @pytest.mark.slow

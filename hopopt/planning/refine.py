@@ -131,7 +131,10 @@ class IpoptOptions:
         relative tolerance.
     hessian : {"limited-memory", "gauss-newton"}
         ``"stm"``: L-BFGS, or the exact Hessian of objective and constraints without the flow's second
-        derivative.
+        derivative (chart passes).
+    final_hessian : {"limited-memory", "gauss-newton"}
+        ``"stm"``: the Hessian of the final (facet, fixed-node) passes; L-BFGS by default, where the exact
+        Hessian without the flow's curvature lets the iterates cycle (:class:`~hopopt.planning.shooting.NLPOptions`).
     final_rtol : float
         ``"stm"``: propagation tolerance of the final fixed-node pass (the chart passes':
         :attr:`RefineOptions.rtol`).
@@ -167,6 +170,7 @@ class IpoptOptions:
     speed_eps: float | None = None
     pass_rtol: float = 1e-5
     hessian: str = "gauss-newton"
+    final_hessian: str = "limited-memory"
     final_rtol: float = 1e-9
     method: str = "RK45"
     tof_interval: float | None = None
@@ -182,7 +186,8 @@ class IpoptOptions:
         _check_fields(self, {
             "n_intervals": _opt(V.positive_int), "n_substeps": V.positive_int, "ipopt_options": _dict,
             "max_outer": _opt(V.nonnegative_int), "speed_eps": _opt(V.positive, "m/s"), "pass_rtol": V.nonnegative,
-            "hessian": _with(V.choice, HESSIANS), "final_rtol": V.rtol, "method": _with(V.choice, ("RK45", "DOP853")),
+            "hessian": _with(V.choice, HESSIANS), "final_hessian": _with(V.choice, HESSIANS),
+            "final_rtol": V.rtol, "method": _with(V.choice, ("RK45", "DOP853")),
             "tof_interval": _opt(V.positive, "s"), "move_tol": _with(V.nonnegative, "m"),
             "arrival_tol": _with(V.positive, "m"), "windows": _with(V.choice, WINDOW_MODES),
             "normal_slope_step": V.nonnegative})
@@ -297,7 +302,7 @@ def refine_ipopt(body, nodes, tofs, *, v0=None, waypoint_mask=None, normals=None
                            surface_tol=o.surface_tol, max_outer=3 if io.max_outer is None else io.max_outer,
                            polish_tol=o.polish_tol, speed_eps=io.speed_eps, angle_tol_deg=o.angle_tol_deg,
                            max_iter=100 if o.max_iter is None else o.max_iter, node_step=o.node_step,
-                           pass_rtol=io.pass_rtol, hessian=io.hessian,
+                           pass_rtol=io.pass_rtol, hessian=io.hessian, final_hessian=io.final_hessian,
                            rtol=1e-8 if o.rtol is None else o.rtol, final_rtol=io.final_rtol, method=io.method,
                            tof_interval=io.tof_interval, move_tol=io.move_tol, verify=io.verify,
                            arrival_tol=io.arrival_tol, progress=progress, windows=io.windows,
@@ -316,14 +321,16 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
                 clearance_min, objective, ipopt_options, polish, free_tof, tof_bounds, normals, surface_tol,
                 max_outer, polish_tol, speed_eps, angle_tol_deg, max_iter, node_step, pass_rtol, hessian, rtol,
                 final_rtol, method, tof_interval, move_tol, verify, arrival_tol, progress,
-                windows="auto", normal_slope_step=0.5, slopes_retry=True) -> RefineResult:
+                windows="auto", normal_slope_step=0.5, slopes_retry=True,
+                final_hessian="limited-memory") -> RefineResult:
     """refine_ipopt with integrator="stm" (see :mod:`hopopt.planning.shooting`); ``slopes_retry``: a third
     attempt with constant cone normals after two failed ones (off inside windows, which halve a failed window)."""
     args = dict(locals())
     from .shooting import solve_passes
 
-    if hessian not in HESSIANS:
-        raise ValueError(f"hessian={hessian!r}: use one of {HESSIANS}")
+    for name_, h_ in (("hessian", hessian), ("final_hessian", final_hessian)):
+        if h_ not in HESSIANS:
+            raise ValueError(f"{name_}={h_!r}: use one of {HESSIANS}")
     if method not in ("RK45", "DOP853"):
         raise ValueError(f"method={method!r}: use 'RK45' or 'DOP853'")
     if int(max_outer) < 0:
@@ -365,7 +372,8 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
     def attempt(backtrack, slopes=None):
         return solve_passes(body, path, max_cone_deg=max_cone_deg, escape=escape, max_hop=max_hop,
                             clearance_min=clearance_min, objective=objective, eps=eps, tlo=tlo, thi=thi, m=m,
-                            hessian=hessian, rtol=rtol, final_rtol=final_rtol, method=method,
+                            hessian=hessian, final_hessian=final_hessian, rtol=rtol, final_rtol=final_rtol,
+                            method=method,
                             ipopt_options=ipopt_options, max_iter=max_iter, max_outer=int(max_outer),
                             surface_tol=surface_tol, node_step=node_step, move_tol=move_tol, pass_rtol=pass_rtol,
                             progress=progress, backtrack=backtrack,
@@ -406,7 +414,8 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
     d_surf = float(body.surface.closest(P[~path.fixed])[1].max()) if (~path.fixed).any() else 0.0
     stats = {"status": out["status"], "objective": out["objective"], "solver_time": solver_time,
              "outer_iterations": len(passes), "passes": passes, "seed_dv": path.seed_dv, "n_intervals": m.tolist(),
-             "integrator": "stm", "hessian": hessian, "nlp_dv": float(np.linalg.norm(V0, axis=1).sum()),
+             "integrator": "stm", "hessian": hessian, "final_hessian": final_hessian,
+             "nlp_dv": float(np.linalg.norm(V0, axis=1).sum()),
              "surface_residual": d_surf, "chart_residual": max((p.get("residual", 0.0) for p in passes
                                                                  if not p["final"]), default=0.0),
              "last_chart_residual": next((p.get("residual", 0.0) for p in reversed(passes) if not p["final"]), 0.0),
@@ -451,7 +460,8 @@ def _refine_stm(t0, body, nodes, tofs, *, v0, waypoint_mask, max_hop, n_interval
     stats["verify_time"] = time.perf_counter() - tv
     refined_dv = float(np.linalg.norm(V0, axis=1).sum())
     stats["refined_dv"] = refined_dv
-    msg = (f"Ipopt ({hessian}): {out['status']} after {out['iterations']} iterations in {len(passes)} pass(es)"
+    msg = (f"Ipopt ({hessian}, final {final_hessian}): {out['status']} after {out['iterations']} iterations in "
+           f"{len(passes)} pass(es)"
            + ("" if out["converged"] else " (nodes still moving at max_outer)"))
     if not out["final_ok"] or viol:
         why = "; ".join(v.message for v in viol[:4]) if viol else f"final pass {out['status']}"

@@ -328,6 +328,12 @@ class NLPOptions:
     eps : float [m/s]
         Smoothing of |v| in the objective and the cones.
     hessian : {"limited-memory", "gauss-newton"}
+        Hessian of the chart passes.
+    final_hessian : {"limited-memory", "gauss-newton"}
+        Hessian of the final (facet, fixed-node) passes. L-BFGS by default: with the flow's second derivative
+        dropped, the facet pass's iterates cycle along the continuity constraints (Figure 6, seed 1: 279 + 74
+        iterations for the facet and fixed passes; L-BFGS, which learns that curvature, 30 + 12 to the same
+        total dv, docs/refinement.md).
     rtol : float
         Propagation tolerance of the chart passes.
     method : {"RK45", "DOP853"}
@@ -344,6 +350,7 @@ class NLPOptions:
     objective: str = "sum_speed"
     eps: float = 0.0
     hessian: str = "gauss-newton"
+    final_hessian: str = "limited-memory"
     rtol: float = 1e-8
     method: str = "RK45"
     ipopt_options: dict | None = None
@@ -594,20 +601,25 @@ class ShootingNLP:
     def _solvers(self, x, p, J, g):
         """Ipopt for the chart passes (``solver``) and the final ones (``solver_final``, more iterations)."""
         ca, o = self.ca, self.options
+        def hess(kind):
+            if kind == "limited-memory":
+                return {"hessian_approximation": "limited-memory", "limited_memory_max_history": 25}
+            return {"hessian_approximation": "exact"}
+
         opts = {"print_level": 0, "tol": 1e-7, "constr_viol_tol": 1e-7, "acceptable_tol": 1e-2,
                 "acceptable_constr_viol_tol": 1e-5, "acceptable_obj_change_tol": 1e-6, "acceptable_iter": 3,
-                "max_iter": int(o.max_iter),
-                "mu_strategy": "adaptive", "hessian_approximation": "limited-memory" if o.hessian == "limited-memory"
-                else "exact", "nlp_scaling_method": "gradient-based", "sb": "yes"}
-        if o.hessian == "limited-memory":
-            opts["limited_memory_max_history"] = 25
-        if o.ipopt_options:
-            opts.update(o.ipopt_options)
+                "max_iter": int(o.max_iter), "mu_strategy": "adaptive", **hess(o.hessian),
+                "nlp_scaling_method": "gradient-based", "sb": "yes"}
+        user = dict(o.ipopt_options or {})
+        opts.update(user)
         prob = {"x": x, "p": p, "f": J, "g": g}
         self.solver = ca.nlpsol("refine_shooting", "ipopt", prob,
                                 {"ipopt": opts, "print_time": False, "error_on_fail": False})
-        # the facet and fixed passes decide what is returned: FINAL_ITER_FACTOR times the iterations
-        opts_final = dict(opts, max_iter=int(FINAL_ITER_FACTOR * opts["max_iter"]))
+        # the facet and fixed passes decide what is returned: FINAL_ITER_FACTOR times the iterations, their
+        # own Hessian (user Ipopt options still win)
+        opts_final = {k: v for k, v in opts.items() if k not in ("hessian_approximation", "limited_memory_max_history")}
+        opts_final.update(hess(o.final_hessian), max_iter=int(FINAL_ITER_FACTOR * opts["max_iter"]))
+        opts_final.update({k: v for k, v in user.items() if k != "max_iter"})
         self.solver_final = ca.nlpsol("refine_shooting_final", "ipopt", prob,
                                       {"ipopt": opts_final, "print_time": False, "error_on_fail": False})
         self._prob, self._opts, self._solver_prox = prob, opts, None
