@@ -592,3 +592,43 @@ def test_failed_chart_pass_with_slopes_is_retried(sphere, monkeypatch):
     assert p[0]["retry"] == "constant normals" and p[0]["status"] == "forced failure (test)"
     assert seen[:3] == [(False, True), (False, False), (False, True)]  # slopes, the retry without, slopes again
     assert p[1]["stage"] == "chart" and "retry" not in p[1]
+
+
+@pytest.mark.parametrize("always", [False, True])
+def test_chart_passes_go_on_while_a_cone_is_far_over_its_bound(sphere, monkeypatch, always):
+    """When the last chart pass leaves a cone more than CONE_EXTRA_DEG over its bound at the projected nodes
+    (forced here: 60 deg), the chart passes go on, at most CONE_EXTRA_PASSES more; on the sphere the real
+    cones never trigger it."""
+    from hopopt.planning import shooting
+
+    nodes, tofs = _perturbed_path(sphere, 3, seed=2)
+    max_hop = 1.15 * np.linalg.norm(np.diff(nodes, axis=0), axis=1).max()
+    kw = dict(max_hop=max_hop, options=RefineOptions(polish=False), ipopt=IpoptOptions(verify=None))
+    real = shooting._Passes._cone_worst_deg
+    seen = []
+
+    def record(self):
+        seen.append(real(self))
+        return seen[-1]
+
+    monkeypatch.setattr(shooting._Passes, "_cone_worst_deg", record)
+    base = refine_ipopt(sphere, nodes, tofs, **kw)
+    assert base.success, base.message
+    n_chart = sum(not p["final"] for p in base.stats["passes"])
+    assert seen and all(np.isfinite(seen)) and max(seen) <= 45.0 + shooting.CONE_EXTRA_DEG
+    assert not any("cone_extra" in p for p in base.stats["passes"])
+
+    calls = []
+
+    def forced(self):
+        calls.append(1)
+        return 60.0 if (always or len(calls) == 1) else real(self)
+
+    monkeypatch.setattr(shooting._Passes, "_cone_worst_deg", forced)
+    res = refine_ipopt(sphere, nodes, tofs, **kw)
+    assert res.success, res.message
+    p = res.stats["passes"]
+    extra = shooting.CONE_EXTRA_PASSES if always else 1
+    assert sum(not q["final"] for q in p) == n_chart + extra
+    assert [q.get("cone_extra") for q in p if "cone_extra" in q] == [60.0] * extra
+    assert res.total_dv <= base.total_dv * (1 + 1e-6)
