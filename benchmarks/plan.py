@@ -8,7 +8,9 @@ search runs on the planning model's own fast field (``plan_path``'s default; ``-
 Gaskell decimation), the final hops on the full 49k-facet model (exact field).
 
 Targets (issue 13): Figure 6 ``ea+refine`` <= 60 s end to end and <= 1.5 x ``ea+scp`` in the same
-run, with a total Delta-v <= SCP's (0.5 %).
+run, with a total Delta-v <= SCP's (0.5 %); every scenario's ``ea+refine`` returns its refined path (not the EA
+fallback) at most 0.5 % above SCP's. Each scenario's line ends "targets MET" or "targets MISSED: ...", and the
+exit status is 1 when a target is missed or a plan fails.
 
 Usage::
 
@@ -109,18 +111,32 @@ def main(argv=None):
               f"{wall:8.1f} {it:>6s} {rg:>9s} {p.hops_solved:6d} {p.gravity_evaluations:10d} {miss:11.2e} {fb:>8s}")
     ok = all(r[2].success for r in rows)
     by = {(r[0], r[1]): r for r in rows}
+    missed = []
     for name in args.scenarios:
         ref, scp = by.get((name, "ea+refine")), by.get((name, "ea+scp"))
         if ref is None:
             continue
+        # issue 13's targets: Figure 6 ea+refine <= 60 s and <= 1.5x ea+scp's time; every scenario refined (not
+        # the EA fallback) with Delta-v <= 1.005x SCP's; Figure 7's time ratio is reported, not a target
+        checks = [("refined, not the EA fallback", ref[2].refined_dv is not None
+                   and not ref[2].stage_results.get("refine_rejected"))]
         line = f"\n{name}: ea+refine {ref[3]:.1f} s end to end"
         if name == "fig6":
             line += f" (target 60 s: ratio {ref[3] / 60:.2f})"
+            checks.append(("<= 60 s", ref[3] <= 60.0))
         if scp is not None:
-            line += (f"; ea+scp {scp[3]:.1f} s: time ratio {ref[3] / scp[3]:.2f} (target <= 1.5); "
-                     f"Delta-v ratio {ref[2].total_dv / scp[2].total_dv:.4f} (target <= 1.005)")
-        print(line)
-    return 0 if ok else 1
+            tr, dr = ref[3] / scp[3], ref[2].total_dv / scp[2].total_dv
+            line += (f"; ea+scp {scp[3]:.1f} s: time ratio {tr:.2f}{' (target <= 1.5)' if name == 'fig6' else ''}; "
+                     f"Delta-v ratio {dr:.4f} (target <= 1.005)")
+            checks.append(("Delta-v <= 1.005 x ea+scp", dr <= 1.005))
+            if name == "fig6":
+                checks.append(("time <= 1.5 x ea+scp", tr <= 1.5))
+        bad = [c for c, good in checks if not good]
+        missed += [f"{name}: {c}" for c in bad]
+        print(line + ("; targets MET" if not bad else f"; targets MISSED: {', '.join(bad)}"))
+    if missed:
+        print(f"\nMISSED: {'; '.join(missed)}")
+    return 0 if ok and not missed else 1
 
 
 if __name__ == "__main__":
