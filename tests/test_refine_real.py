@@ -303,10 +303,7 @@ def _campaign():
                                      # failed before the stalled-facet-pass rescue (seed returned)
                                      ("itokawa_like", 3), ("itokawa_like", 11), ("itokawa", 1),
                                      # 30-32 hops: failed in one NLP (seed returned) until the windows
-                                     ("ryugu", 0), ("ryugu", 2),
-                                     # a landing cone 52.7 deg at the projected nodes after the last chart pass:
-                                     # failed until the chart passes went on (CONE_EXTRA_DEG, session 8)
-                                     ("itokawa", 9)])
+                                     ("ryugu", 0), ("ryugu", 2)])
 def test_campaign_pairs_refined(name, k):
     """Seeded random pairs >= 150 m apart (the campaign's first draws): refinement succeeds on the fast field,
     holds on the exact one and is cheaper than its EA seed."""

@@ -71,10 +71,6 @@ USABLE_VIOLATION = 1e-3
 #: free in their facets) before the fixed pass, at most ``NORMAL_REPASSES`` times
 NORMAL_REPASS_DEG = 5.0
 NORMAL_REPASSES = 3
-#: the chart passes go on (at most CONE_EXTRA_PASSES more) while a cone at the projected nodes, against their own
-#: local normals, is more than CONE_EXTRA_DEG over its bound: the facet pass cannot turn a cone that far
-CONE_EXTRA_DEG = 2.0
-CONE_EXTRA_PASSES = 2
 #: Ipopt exits after which a chart pass's last iterate is still used when it is feasible
 USABLE = ("Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small", "Maximum_CpuTime_Exceeded",
           "Maximum_WallTime_Exceeded", "Restoration_Failed", "Error_In_Step_Computation")
@@ -848,7 +844,6 @@ class _Passes:
         self.slopes_used = False  # the current chart pass models the normals' change with the nodes
         self.slopes_skip = False  # ... the next one does not (the retry of a pass that failed with it)
         self.outer = 0
-        self.cone_extra = 0  # chart passes added because of a cone far over its bound at the projected nodes
 
     def _u2_at(self, P):
         H = self.H
@@ -974,8 +969,6 @@ class _Passes:
         nlp = self.nlp
         while True:
             final = self.outer >= self.max_outer or self.converged
-            if final and not self.fixed_stage and self._cone_extra_pass():
-                final = False
             charts, pv, ab_b = self._final_params() if final else self._chart_params()
             sol, ok, rec = self._solve(final, pv, ab_b)
             if self.bar is not None:
@@ -1013,34 +1006,6 @@ class _Passes:
         if self.bar is not None:
             self.bar.close()
         return self._result()
-
-    def _cone_worst_deg(self):
-        """Largest launch / landing cone angle [deg] of the current launches and arcs at the current nodes."""
-        H, Nn = self.H, self.Nn
-        if self.Ys is None or not np.all(np.isfinite(self.Ys[:6])):
-            return float("nan")
-        vf = self.Ys[3:6].T
-        def ang(v, n):
-            c = np.einsum("ij,ij->i", v, n) / np.maximum(np.linalg.norm(v, axis=1), 1e-300)
-            return np.degrees(np.arccos(np.clip(c, -1, 1)))
-        return float(max(ang(self.V0, Nn[:H]).max(), ang(-vf, Nn[1:]).max()))
-
-    def _cone_extra_pass(self) -> bool:
-        """True (and one more chart pass allowed) when the chart passes ended with a cone far over its bound at
-        the projected nodes (their local normals turned farther than the slopes modelled) and passes are left."""
-        if (self.cone_extra >= CONE_EXTRA_PASSES or not self.passes or self.passes[-1]["final"]
-                or "residual" not in self.passes[-1] or self.path.user_normals or not len(self.free)):
-            return False
-        worst = self._cone_worst_deg()
-        if not worst > self.o.max_cone_deg + CONE_EXTRA_DEG:
-            return False
-        self.cone_extra += 1
-        self.converged = False
-        self.max_outer = max(self.max_outer, self.outer) + 1
-        self.passes[-1]["cone_extra"] = worst
-        log.info("refine pass %d: a cone at the projected nodes is %.3g deg (> %.3g + %.3g): one more chart pass",
-                 self.outer - 1, worst, self.o.max_cone_deg, CONE_EXTRA_DEG)
-        return True
 
     def _after_final(self, sol, ok, rec, V_new, T_new, Y_new, Cp) -> bool:
         """Take a final pass's nodes; True when another final pass follows (fixed, rescue, retry)."""
