@@ -606,20 +606,18 @@ class ShootingNLP:
                 return {"hessian_approximation": "limited-memory", "limited_memory_max_history": 25}
             return {"hessian_approximation": "exact"}
 
-        opts = {"print_level": 0, "tol": 1e-7, "constr_viol_tol": 1e-7, "acceptable_tol": 1e-2,
+        base = {"print_level": 0, "tol": 1e-7, "constr_viol_tol": 1e-7, "acceptable_tol": 1e-2,
                 "acceptable_constr_viol_tol": 1e-5, "acceptable_obj_change_tol": 1e-6, "acceptable_iter": 3,
-                "max_iter": int(o.max_iter), "mu_strategy": "adaptive", **hess(o.hessian),
-                "nlp_scaling_method": "gradient-based", "sb": "yes"}
-        user = dict(o.ipopt_options or {})
-        opts.update(user)
+                "max_iter": int(o.max_iter), "mu_strategy": "adaptive", "nlp_scaling_method": "gradient-based",
+                "sb": "yes"}
+        user = o.ipopt_options or {}
+        opts = {**base, **hess(o.hessian), **user}
         prob = {"x": x, "p": p, "f": J, "g": g}
         self.solver = ca.nlpsol("refine_shooting", "ipopt", prob,
                                 {"ipopt": opts, "print_time": False, "error_on_fail": False})
         # the facet and fixed passes decide what is returned: FINAL_ITER_FACTOR times the iterations, their
         # own Hessian (user Ipopt options still win)
-        opts_final = {k: v for k, v in opts.items() if k not in ("hessian_approximation", "limited_memory_max_history")}
-        opts_final.update(hess(o.final_hessian), max_iter=int(FINAL_ITER_FACTOR * opts["max_iter"]))
-        opts_final.update({k: v for k, v in user.items() if k != "max_iter"})
+        opts_final = {**base, **hess(o.final_hessian), **user, "max_iter": int(FINAL_ITER_FACTOR * opts["max_iter"])}
         self.solver_final = ca.nlpsol("refine_shooting_final", "ipopt", prob,
                                       {"ipopt": opts_final, "print_time": False, "error_on_fail": False})
         self._prob, self._opts, self._solver_prox = prob, opts, None
